@@ -1,0 +1,68 @@
+/* grid.h - the uniform grid over a Scene's spheres and triangles, and the
+ * two queries the shading needs: nearest hit and any hit (SPEC §6, §8). */
+#ifndef GRID_H
+#define GRID_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "scene.h"
+#include "vec.h"
+
+/* A ray as the queries read it: the double origin and unit direction, and
+ * what the single-precision watertight triangle test (Woop, Benthin and
+ * Wald, JCGT 2013) precomputes per ray. Set by ray_init. */
+typedef struct Ray {
+    Vec3   o, d;
+    double inv[3];          /* 1 / d, per axis (inf where d is 0) */
+    float  of[3];           /* origin in float */
+    int    kx, ky, kz;      /* kz: the axis of largest |d| */
+    float  sx, sy, sz;      /* shear to the ray's frame */
+} Ray;
+
+void ray_init(Ray *r, Vec3 o, Vec3 d);
+
+/* A hit: t along the ray and the primitive, numbered triangles first
+ * (0 .. ntri-1), then spheres (ntri + sphere index). */
+typedef struct Hit {
+    double   t;
+    uint32_t prim;
+} Hit;
+
+typedef struct Grid {
+    const Scene *sc;
+    uint32_t  ntri, nprim;
+    double   *sph;              /* 4 per sphere: centre, radius squared */
+    int       brute;            /* no cells: every query tests everything */
+    double    lo[3], hi[3];     /* bounds of all primitives, padded */
+    double    cell[3], inv_cell[3];
+    int       n[3];             /* cells per axis */
+    double    maxabs;           /* largest |coordinate| of the bounds */
+    uint32_t *cell_start;       /* n[0]*n[1]*n[2] + 1 offsets into cell_prims */
+    uint32_t *cell_prims;       /* primitive numbers, ascending in each cell */
+    size_t    ncells, nrefs;
+} Grid;
+
+/* Build the grid over SC, which must outlive it and not change. BRUTE makes
+ * a grid without cells whose queries test every primitive (for tests).
+ * Returns 0, or -1 with errno set (ENOMEM) and *g zeroed. */
+int  grid_build(Grid *g, const Scene *sc, int brute);
+void grid_free(Grid *g);            /* safe on a zeroed Grid */
+
+/* Nearest hit with tmin < t < tmax: 1 and *h, or 0. Of hits at the same t
+ * the primitive written first in the scene file wins (§6), so the answer
+ * does not depend on the traversal. */
+int  grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h);
+
+/* Some hit with tmin < t < tmax (shadow rays): 1 or 0. */
+int  grid_any(const Grid *g, const Ray *r, double tmin, double tmax);
+
+/* The single-precision triangle test alone (for the unit tests): 1 and *t
+ * where the ray meets the triangle V (9 floats), whatever the sign of t. */
+int  grid_triangle_test(const Ray *r, const float *v, float *t);
+
+/* The double-precision sphere test alone: 1 and *t, the first root in
+ * (tmin, tmax). */
+int  grid_sphere_test(const Ray *r, Vec3 c, double radius, double tmin, double tmax, double *t);
+
+#endif

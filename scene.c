@@ -1,0 +1,1073 @@
+/* scene.c - the scene reader: one file -> one Scene (SPEC §3, §4). */
+#define _POSIX_C_SOURCE 200809L
+#include "scene.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "vec.h"
+
+typedef struct Lexer {
+    const char *path;
+    FILE       *diag;
+    int         quiet;
+    const char *p;              /* cursor */
+    const char *end;            /* end of what is read; *end == '\0' */
+    unsigned long line;
+    long        nerrors, nwarnings;
+    int         fatal;          /* out of memory: stop at once */
+} Lexer;
+
+/* What the line pass collects besides the Scene: lines for the checks that
+ * span entries (§4), and capacities. */
+typedef struct Builder {
+    Scene         *sc;
+    size_t         cap_sph, cap_tri, cap_mat, cap_cam, cap_light;
+    unsigned long *mat_line, *cam_line;
+    unsigned long  g_lines[SCENE_MAX_ERRORS + 2];   /* first G, then repeats */
+    unsigned long  ng;
+    uint32_t       ntri_written;                    /* T entries so far */
+    int            ndropped;                        /* zero-area triangles */
+} Builder;
+
+/* ------------------------------------------------------------------ */
+/* messages                                                            */
+
+static void report(Lexer *lx, unsigned long line, const char *kind,
+                   const char *fmt, va_list ap)
+{
+    if (line > 0)
+        fprintf(lx->diag, "%s:%lu: %s: ", lx->path, line, kind);
+    else
+        fprintf(lx->diag, "%s: %s: ", lx->path, kind);
+    vfprintf(lx->diag, fmt, ap);
+    fputc('\n', lx->diag);
+}
+
+/* §4: errors are counted; the 21st prints "too many errors" and the line
+ * pass stops (it tests nerrors). Always returns -1. */
+static int error_at(Lexer *lx, unsigned long line, const char *fmt, ...)
+{
+    va_list ap;
+    lx->nerrors++;
+    if (lx->nerrors <= SCENE_MAX_ERRORS) {
+        va_start(ap, fmt);
+        report(lx, line, "error", fmt, ap);
+        va_end(ap);
+    } else if (lx->nerrors == SCENE_MAX_ERRORS + 1) {
+        fprintf(lx->diag, "%s: error: too many errors\n", lx->path);
+    }
+    return -1;
+}
+
+static void warning_at(Lexer *lx, unsigned long line, const char *fmt, ...)
+{
+    va_list ap;
+    lx->nwarnings++;
+    if (lx->quiet || lx->nwarnings > SCENE_MAX_WARNINGS) return;
+    va_start(ap, fmt);
+    report(lx, line, "warning", fmt, ap);
+    va_end(ap);
+}
+
+static int out_of_memory(Lexer *lx)
+{
+    lx->fatal = 1;
+    return error_at(lx, 0, "out of memory");
+}
+
+static inline int is_digit(int c) { return c >= '0' && c <= '9'; }
+static inline int is_blank(int c) { return c == ' ' || c == '\t'; }
+
+/* §3: a field ends at a blank, a parenthesis, a comment or the line end;
+ * inside a vector a comma ends a number too. */
+static inline int ends_field(int c, int in_vector)
+{
+    return c == ' ' || c == '\t' || c == '(' || c == ')' || c == '#' ||
+           c == '\n' || c == '\r' || c == '\0' || (in_vector && c == ',');
+}
+
+/* The "found ..." part of a message: what stands at S, at most 40 bytes of
+ * it, quoted, non-printable bytes as \xNN. OUT holds 40 * 4 + 8 bytes. */
+enum { FOUND_MAX = 40, FOUND_BUF = FOUND_MAX * 4 + 8 };
+static const char *describe(const char *s, char *out)
+{
+    const unsigned char *q = (const unsigned char *)s;
+    size_t n = 0;
+    int k;
+    if (*q == '\0') return "end of file";
+    if (*q == '\n' || (*q == '\r' && q[1] == '\n')) return "end of line";
+    if (*q == '#') return "a comment";
+    out[n++] = '\'';
+    if (*q == '(' || *q == ')' || *q == ',') {
+        out[n++] = (char)*q;
+    } else {
+        for (k = 0; k < FOUND_MAX; k++, q++) {
+            if (*q == ' ' || *q == '\t' || *q == '(' || *q == ')' || *q == '#' ||
+                *q == '\n' || *q == '\0' || (*q == '\r' && q[1] == '\n'))
+                break;
+            if (*q < 0x20 || *q >= 0x7f) {
+                static const char hex[] = "0123456789abcdef";
+                out[n++] = '\\'; out[n++] = 'x';
+                out[n++] = hex[*q >> 4]; out[n++] = hex[*q & 15];
+            } else {
+                out[n++] = (char)*q;
+            }
+        }
+        if (k == FOUND_MAX && !(*q == ' ' || *q == '\t' || *q == '(' || *q == ')' ||
+                                *q == '#' || *q == '\n' || *q == '\0' || *q == '\r')) {
+            out[n++] = '.'; out[n++] = '.'; out[n++] = '.';
+        }
+    }
+    out[n++] = '\'';
+    out[n] = '\0';
+    return out;
+}
+
+/* "X: expected WHAT, found '...'" for the entry of letter X */
+static int expected(Lexer *lx, char entry, const char *what, const char *at)
+{
+    char buf[FOUND_BUF];
+    return error_at(lx, lx->line, "%c: expected %s, found %s", entry, what,
+                    describe(at, buf));
+}
+
+/* ------------------------------------------------------------------ */
+/* numbers                                                             */
+
+static const double pow10_exact[23] = {
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11,
+    1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22
+};
+
+/* §3 number: [+-] digits [. digits] [(e|E) [+-] digits], a digit at least,
+ * then a field end. Returns the end of the number, or NULL on a syntax error;
+ * *overflow is set (and NULL returned) when it overflows a double.
+ *
+ * Exact fast path (Clinger, "How to read floating point numbers accurately",
+ * PLDI 1990): an integer significand m <= 2^53 and a power of ten within ±22
+ * are both exact doubles, so one IEEE multiplication or division gives the
+ * correctly rounded result, the same bytes as strtod. Everything else - more
+ * significant digits, larger exponents - goes to strtod. */
+static const char *scan_number(const char *s, int in_vector, double *out, int *overflow)
+{
+    const char *q = s;
+    uint64_t m = 0;
+    long dexp = 0;
+    int nsig = 0, ndig = 0, inexact = 0, neg = 0;
+    *overflow = 0;
+    if (*q == '+' || *q == '-') neg = *q++ == '-';
+    for (; is_digit(*q); q++, ndig++) {
+        if (nsig < 19) {
+            m = m * 10 + (unsigned)(*q - '0');
+            nsig += m != 0;
+        } else {
+            inexact |= *q != '0';
+            if (dexp < 100000) dexp++;
+        }
+    }
+    if (*q == '.') {
+        for (q++; is_digit(*q); q++, ndig++) {
+            if (nsig < 19) {
+                m = m * 10 + (unsigned)(*q - '0');
+                nsig += m != 0;
+                if (dexp > -100000) dexp--;
+            } else {
+                inexact |= *q != '0';
+            }
+        }
+    }
+    if (ndig == 0) return NULL;
+    if (*q == 'e' || *q == 'E') {
+        long e = 0;
+        int eneg = 0;
+        q++;
+        if (*q == '+' || *q == '-') eneg = *q++ == '-';
+        if (!is_digit(*q)) return NULL;
+        for (; is_digit(*q); q++)
+            if (e < 100000) e = e * 10 + (*q - '0');
+        dexp += eneg ? -e : e;
+    }
+    if (!ends_field(*q, in_vector)) return NULL;
+    if (m == 0) {
+        *out = neg ? -0.0 : 0.0;
+    } else if (!inexact && m <= (UINT64_C(1) << 53) && dexp >= -22 && dexp <= 22) {
+        double v = (double)m;
+        v = dexp < 0 ? v / pow10_exact[-dexp] : v * pow10_exact[dexp];
+        *out = neg ? -v : v;
+    } else {
+        char *end;
+        double v;
+        errno = 0;
+        v = strtod(s, &end);
+        if (end != q) return NULL;            /* cannot happen: same syntax */
+        if (errno == ERANGE && fabs(v) > 1.0) {
+            *overflow = 1;
+            return NULL;
+        }
+        *out = v;                             /* §3: underflow is what strtod gives */
+    }
+    return q;
+}
+
+int scene_read_number(const char *s, double *out)
+{
+    int overflow;
+    const char *q = scan_number(s, 1, out, &overflow);
+    if (q == NULL) return overflow ? -1 : 0;
+    return (int)(q - s);
+}
+
+static inline void skip_blanks(Lexer *lx)
+{
+    const char *p = lx->p;
+    while (is_blank(*p)) p++;
+    lx->p = p;
+}
+
+/* A number at S that does not parse: EXPECT is what the message says was
+ * expected, WHERE the field, for an overflow. */
+static int bad_number(Lexer *lx, char entry, const char *expect, const char *where,
+                      const char *s, int overflow, int in_vector)
+{
+    if (overflow) {
+        const char *q = s;
+        while (!ends_field(*q, in_vector)) q++;
+        if (q - s > FOUND_MAX) q = s + FOUND_MAX;
+        return error_at(lx, lx->line, "%c: number '%.*s' %s overflows a double",
+                        entry, (int)(q - s), s, where);
+    }
+    return expected(lx, entry, expect, s);
+}
+
+/* one number field; WHAT reads "a number for the radius" in messages */
+static int read_number(Lexer *lx, char entry, const char *what, double *out)
+{
+    const char *s, *q;
+    int overflow;
+    char buf[64];
+    skip_blanks(lx);
+    s = lx->p;
+    q = scan_number(s, 0, out, &overflow);
+    if (q == NULL) {
+        char where[64];
+        snprintf(buf, sizeof buf, "a number for %s", what);
+        snprintf(where, sizeof where, "for %s", what);
+        return bad_number(lx, entry, buf, where, s, overflow, 0);
+    }
+    lx->p = q;
+    return 0;
+}
+
+/* §3: integer fields have no fraction or exponent and fit 32 bits */
+static int read_int(Lexer *lx, char entry, const char *what, int32_t *out)
+{
+    const char *s, *q;
+    int64_t v = 0;
+    int neg = 0, ndig = 0, big = 0;
+    char buf[64];
+    skip_blanks(lx);
+    s = q = lx->p;
+    if (*q == '+' || *q == '-') neg = *q++ == '-';
+    for (; is_digit(*q); q++, ndig++) {
+        if (v <= INT64_C(10000000000)) v = v * 10 + (*q - '0');
+        else big = 1;
+    }
+    if (ndig == 0 || !ends_field(*q, 0)) {
+        snprintf(buf, sizeof buf, "an integer for %s", what);
+        return expected(lx, entry, buf, s);
+    }
+    if (neg) v = -v;
+    if (big || v > INT32_MAX || v < INT32_MIN)
+        return error_at(lx, lx->line, "%c: %s %.*s does not fit in 32 bits",
+                        entry, what, (int)(q - s > FOUND_MAX ? FOUND_MAX : q - s), s);
+    *out = (int32_t)v;
+    lx->p = q;
+    return 0;
+}
+
+/* §3 vector: '(' three numbers ')', one optional comma between two numbers */
+static int read_vec(Lexer *lx, char entry, const char *what, double out[3])
+{
+    const char *q;
+    char buf[64];
+    int i, overflow;
+    skip_blanks(lx);
+    if (*lx->p != '(') {
+        snprintf(buf, sizeof buf, "'(' to open %s", what);
+        return expected(lx, entry, buf, lx->p);
+    }
+    lx->p++;
+    for (i = 0; i < 3; i++) {
+        skip_blanks(lx);
+        if (i > 0 && *lx->p == ',') {
+            lx->p++;
+            skip_blanks(lx);
+            if (*lx->p == ',')
+                return error_at(lx, lx->line, "%c: doubled ',' in %s", entry, what);
+        } else if (i == 0 && *lx->p == ',') {
+            return error_at(lx, lx->line, "%c: ',' before the first number of %s",
+                            entry, what);
+        }
+        q = scan_number(lx->p, 1, &out[i], &overflow);
+        if (q == NULL) {
+            char where[64];
+            snprintf(buf, sizeof buf, "a number (%d of 3) in %s", i + 1, what);
+            snprintf(where, sizeof where, "in %s", what);
+            return bad_number(lx, entry, buf, where, lx->p, overflow, 1);
+        }
+        lx->p = q;
+    }
+    skip_blanks(lx);
+    if (*lx->p == ',')
+        return error_at(lx, lx->line, "%c: ',' after the last number of %s", entry, what);
+    if (*lx->p != ')') {
+        snprintf(buf, sizeof buf, "')' after 3 numbers of %s", what);
+        return expected(lx, entry, buf, lx->p);
+    }
+    lx->p++;
+    return 0;
+}
+
+/* §3: magnitudes above 1e18 are errors, so that every product stays finite */
+static int check_magnitude(Lexer *lx, char entry, const char *what, const double *v, int n)
+{
+    int i;
+    for (i = 0; i < n; i++)
+        if (fabs(v[i]) > SCENE_MAX_COORD)
+            return error_at(lx, lx->line, "%c: %s: magnitude of %g exceeds 1e18",
+                            entry, what, v[i]);
+    return 0;
+}
+
+static int read_coords(Lexer *lx, char entry, const char *what, double out[3])
+{
+    if (read_vec(lx, entry, what, out) != 0) return -1;
+    return check_magnitude(lx, entry, what, out, 3);
+}
+
+static int read_bounded(Lexer *lx, char entry, const char *what, double *out)
+{
+    if (read_number(lx, entry, what, out) != 0) return -1;
+    return check_magnitude(lx, entry, what, out, 1);
+}
+
+/* A '#' comment to the end of the line. §3: control characters other than
+ * tab and the CR of a CRLF are errors, in comments too. */
+static int skip_comment(Lexer *lx)
+{
+    const unsigned char *p = (const unsigned char *)lx->p;
+    for (;; p++) {
+        if (*p >= 0x20 && *p != 0x7f) continue;
+        if (*p == '\t') continue;
+        if (*p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n')) break;
+        lx->p = (const char *)p;
+        return error_at(lx, lx->line, "control character '\\x%02x' in a comment", *p);
+    }
+    lx->p = (const char *)p;
+    return 0;
+}
+
+/* after the last field: blanks, an optional comment, then the line end */
+static int end_entry(Lexer *lx, char entry)
+{
+    char buf[FOUND_BUF];
+    const char *p;
+    skip_blanks(lx);
+    p = lx->p;
+    if (*p == '#') return skip_comment(lx);
+    if (*p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n')) return 0;
+    if ((unsigned char)*p < 0x20 || *p == 0x7f)
+        return error_at(lx, lx->line, "%c: control character '\\x%02x' in the entry",
+                        entry, (unsigned char)*p);
+    return error_at(lx, lx->line, "%c: unexpected extra field %s", entry, describe(p, buf));
+}
+
+/* ------------------------------------------------------------------ */
+/* growth                                                              */
+
+/* P resized to N elements of SIZE bytes; on overflow or allocation failure
+ * P itself, with *FAIL set (and then every later call is a no-op) */
+static void *resized(void *p, size_t n, size_t size, int *fail)
+{
+    void *q;
+    if (*fail) return p;
+    if (n == 0 || n > SIZE_MAX / size || (q = realloc(p, n * size)) == NULL) {
+        *fail = 1;
+        return p;
+    }
+    return q;
+}
+
+/* room for one more element when COUNT == *CAP: doubles *CAP */
+static int next_cap(size_t count, size_t *cap, size_t *newcap)
+{
+    if (count < *cap) return 0;
+    if (*cap > (size_t)UINT32_MAX / 2) return -1;      /* counts are uint32_t */
+    *newcap = *cap ? *cap * 2 : 64;
+    return 1;
+}
+
+static int push_sphere(Builder *b, const double c[3], double r, int32_t mat)
+{
+    Scene *sc = b->sc;
+    size_t nc;
+    int g = next_cap(sc->nsph, &b->cap_sph, &nc);
+    if (g < 0) return -1;
+    if (g > 0) {
+        int fail = 0;
+        sc->sph_x = resized(sc->sph_x, nc, sizeof *sc->sph_x, &fail);
+        sc->sph_y = resized(sc->sph_y, nc, sizeof *sc->sph_y, &fail);
+        sc->sph_z = resized(sc->sph_z, nc, sizeof *sc->sph_z, &fail);
+        sc->sph_r = resized(sc->sph_r, nc, sizeof *sc->sph_r, &fail);
+        sc->sph_mat = resized(sc->sph_mat, nc, sizeof *sc->sph_mat, &fail);
+        sc->sph_order = resized(sc->sph_order, nc, sizeof *sc->sph_order, &fail);
+        if (fail) return -1;
+        b->cap_sph = nc;
+    }
+    sc->sph_x[sc->nsph] = c[0];
+    sc->sph_y[sc->nsph] = c[1];
+    sc->sph_z[sc->nsph] = c[2];
+    sc->sph_r[sc->nsph] = r;
+    sc->sph_mat[sc->nsph] = (uint32_t)mat;        /* raw index until resolved */
+    sc->sph_order[sc->nsph] = b->ntri_written;
+    sc->nsph++;
+    return 0;
+}
+
+static int push_triangle(Builder *b, const float v[9], int32_t mat)
+{
+    Scene *sc = b->sc;
+    size_t nc;
+    int g = next_cap(sc->ntri, &b->cap_tri, &nc);
+    if (g < 0) return -1;
+    if (g > 0) {
+        int fail = 0;
+        sc->tri_v = resized(sc->tri_v, nc, 9 * sizeof *sc->tri_v, &fail);
+        sc->tri_mat = resized(sc->tri_mat, nc, sizeof *sc->tri_mat, &fail);
+        if (fail) return -1;
+        b->cap_tri = nc;
+    }
+    memcpy(sc->tri_v + 9 * (size_t)sc->ntri, v, 9 * sizeof *v);
+    sc->tri_mat[sc->ntri] = (uint32_t)mat;
+    sc->ntri++;
+    b->ntri_written++;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ */
+/* entries                                                             */
+
+static int parse_g(Lexer *lx, Builder *b)
+{
+    Scene *sc = b->sc;
+    int32_t w, h, depth;
+    double bg[3], amb[3];
+    if (read_int(lx, 'G', "the width", &w)) return -1;
+    if (w < 1) return error_at(lx, lx->line, "G: the width must be at least 1, found %ld", (long)w);
+    if (read_int(lx, 'G', "the height", &h)) return -1;
+    if (h < 1) return error_at(lx, lx->line, "G: the height must be at least 1, found %ld", (long)h);
+    if ((int64_t)w * h > SCENE_MAX_PIXELS)
+        return error_at(lx, lx->line, "G: %ldx%ld is %lld pixels, more than 2^28 (%ld)",
+                        (long)w, (long)h, (long long)w * h, (long)SCENE_MAX_PIXELS);
+    if (read_int(lx, 'G', "maxRayDepth", &depth)) return -1;
+    if (depth < 0) return error_at(lx, lx->line, "G: maxRayDepth must be >= 0, found %ld", (long)depth);
+    if (read_vec(lx, 'G', "the background colour", bg) ||
+        read_vec(lx, 'G', "the ambient light", amb) || end_entry(lx, 'G'))
+        return -1;
+    if (b->ng < sizeof b->g_lines / sizeof b->g_lines[0]) b->g_lines[b->ng] = lx->line;
+    if (b->ng++ == 0) {
+        sc->width = w;
+        sc->height = h;
+        sc->max_depth = depth;
+        memcpy(sc->background, bg, sizeof bg);
+        memcpy(sc->ambient, amb, sizeof amb);
+    }
+    return 0;
+}
+
+static int parse_c(Lexer *lx, Builder *b)
+{
+    Scene *sc = b->sc;
+    Camera c;
+    Vec3 g, u;
+    size_t nc;
+    int gr;
+    memset(&c, 0, sizeof c);
+    if (read_int(lx, 'C', "the camera index", &c.index) ||
+        read_coords(lx, 'C', "the position", c.pos) ||
+        read_coords(lx, 'C', "the gaze", c.gaze))
+        return -1;
+    g = v3_norm(v3_load(c.gaze));
+    if (g.x == 0 && g.y == 0 && g.z == 0)
+        return error_at(lx, lx->line, "C: the gaze (0 0 0) is a zero vector");
+    if (read_coords(lx, 'C', "the up vector", c.up)) return -1;
+    u = v3_norm(v3_load(c.up));
+    if (u.x == 0 && u.y == 0 && u.z == 0)
+        return error_at(lx, lx->line, "C: the up vector (0 0 0) is a zero vector");
+    if (v3_len(v3_cross(u, g)) < 1e-9)        /* §4: "parallel" */
+        return error_at(lx, lx->line, "C: the up vector (%g %g %g) is parallel to the gaze (%g %g %g)",
+                        c.up[0], c.up[1], c.up[2], c.gaze[0], c.gaze[1], c.gaze[2]);
+    if (read_bounded(lx, 'C', "left", &c.left) || read_bounded(lx, 'C', "right", &c.right))
+        return -1;
+    if (c.left == c.right)
+        return error_at(lx, lx->line, "C: left equals right (%g): the image plane has no width", c.left);
+    if (read_bounded(lx, 'C', "bottom", &c.bottom) || read_bounded(lx, 'C', "top", &c.top))
+        return -1;
+    if (c.bottom == c.top)
+        return error_at(lx, lx->line, "C: bottom equals top (%g): the image plane has no height", c.bottom);
+    if (read_bounded(lx, 'C', "the distance", &c.distance)) return -1;
+    if (!(c.distance > 0))
+        return error_at(lx, lx->line, "C: the distance must be > 0, found %g", c.distance);
+    if (read_bounded(lx, 'C', "nearClip", &c.near_clip)) return -1;
+    if (c.near_clip < 0)
+        return error_at(lx, lx->line, "C: nearClip must be >= 0, found %g", c.near_clip);
+    if (read_bounded(lx, 'C', "farClip", &c.far_clip)) return -1;
+    if (!(c.far_clip > c.near_clip))
+        return error_at(lx, lx->line, "C: farClip (%g) must be greater than nearClip (%g)",
+                        c.far_clip, c.near_clip);
+    if (end_entry(lx, 'C')) return -1;
+    gr = next_cap(sc->ncam, &b->cap_cam, &nc);
+    if (gr < 0) return out_of_memory(lx);
+    if (gr > 0) {
+        int fail = 0;
+        sc->cam = resized(sc->cam, nc, sizeof *sc->cam, &fail);
+        b->cam_line = resized(b->cam_line, nc, sizeof *b->cam_line, &fail);
+        if (fail) return out_of_memory(lx);
+        b->cap_cam = nc;
+    }
+    b->cam_line[sc->ncam] = lx->line;
+    sc->cam[sc->ncam++] = c;
+    return 0;
+}
+
+static int parse_m(Lexer *lx, Builder *b)
+{
+    Scene *sc = b->sc;
+    Material m;
+    size_t nc;
+    int gr, k;
+    memset(&m, 0, sizeof m);
+    if (read_int(lx, 'M', "the material index", &m.index) ||
+        read_vec(lx, 'M', "ambient", m.ambient) ||
+        read_vec(lx, 'M', "diffuse", m.diffuse) ||
+        read_vec(lx, 'M', "specular", m.specular) ||
+        read_number(lx, 'M', "specExp", &m.spec_exp))
+        return -1;
+    if (m.spec_exp < 0)
+        return error_at(lx, lx->line, "M: specExp must be >= 0, found %g", m.spec_exp);
+    if (read_vec(lx, 'M', "reflection", m.reflection) ||
+        read_number(lx, 'M', "refrIndex", &m.refr_index) ||
+        read_vec(lx, 'M', "attenuation", m.attenuation))
+        return -1;
+    for (k = 0; k < 3; k++) {
+        if (m.attenuation[k] < 1) m.transparent = 1;      /* §7 */
+        if (m.reflection[k] != 0) m.reflective = 1;
+        if (m.specular[k] != 0) m.specular_on = 1;
+    }
+    if (m.transparent && !(m.refr_index > 0))
+        return error_at(lx, lx->line,
+                        "M: refrIndex must be > 0 on a transparent material "
+                        "(attenuation below 1), found %g", m.refr_index);
+    if (end_entry(lx, 'M')) return -1;
+    gr = next_cap(sc->nmat, &b->cap_mat, &nc);
+    if (gr < 0) return out_of_memory(lx);
+    if (gr > 0) {
+        int fail = 0;
+        sc->mat = resized(sc->mat, nc, sizeof *sc->mat, &fail);
+        b->mat_line = resized(b->mat_line, nc, sizeof *b->mat_line, &fail);
+        if (fail) return out_of_memory(lx);
+        b->cap_mat = nc;
+    }
+    b->mat_line[sc->nmat] = lx->line;
+    sc->mat[sc->nmat++] = m;
+    return 0;
+}
+
+static int parse_l(Lexer *lx, Builder *b)
+{
+    Scene *sc = b->sc;
+    Light l;
+    size_t nc;
+    int gr;
+    if (read_coords(lx, 'L', "the position", l.pos) ||
+        read_coords(lx, 'L', "the intensity", l.intensity))
+        return -1;
+    if (l.intensity[0] < 0 || l.intensity[1] < 0 || l.intensity[2] < 0)
+        return error_at(lx, lx->line, "L: negative intensity (%g %g %g)",
+                        l.intensity[0], l.intensity[1], l.intensity[2]);
+    if (end_entry(lx, 'L')) return -1;
+    gr = next_cap(sc->nlight, &b->cap_light, &nc);
+    if (gr < 0) return out_of_memory(lx);
+    if (gr > 0) {
+        int fail = 0;
+        sc->light = resized(sc->light, nc, sizeof *sc->light, &fail);
+        if (fail) return out_of_memory(lx);
+        b->cap_light = nc;
+    }
+    sc->light[sc->nlight++] = l;
+    return 0;
+}
+
+static int parse_s(Lexer *lx, Builder *b)
+{
+    double c[3], r;
+    int32_t mat;
+    if (read_coords(lx, 'S', "the centre", c) || read_bounded(lx, 'S', "the radius", &r))
+        return -1;
+    if (!(r > 0))
+        return error_at(lx, lx->line, "S: the radius must be > 0, found %g", r);
+    if (read_int(lx, 'S', "the material index", &mat) || end_entry(lx, 'S')) return -1;
+    if (push_sphere(b, c, r, mat) != 0) return out_of_memory(lx);
+    return 0;
+}
+
+/* the stored (float) triangle has a computable normal */
+static int float_normal_ok(const float v[9])
+{
+    Vec3 a = v3(v[0], v[1], v[2]);
+    Vec3 n = v3_cross(v3_sub(v3(v[3], v[4], v[5]), a), v3_sub(v3(v[6], v[7], v[8]), a));
+    double l = v3_len(n);
+    return l > 0 && isfinite(l);
+}
+
+static int parse_t(Lexer *lx, Builder *b)
+{
+    double v[9];
+    float f[9];
+    int32_t mat;
+    int k;
+    Vec3 a, n;
+    if (read_coords(lx, 'T', "v1", v) || read_coords(lx, 'T', "v2", v + 3) ||
+        read_coords(lx, 'T', "v3", v + 6) ||
+        read_int(lx, 'T', "the material index", &mat) || end_entry(lx, 'T'))
+        return -1;
+    for (k = 0; k < 9; k++) f[k] = (float)v[k];
+    /* §4: zero area in double from the parsed values; or, once stored in
+     * float, no normal. Dropped, but kept until the materials are checked. */
+    a = v3_load(v);
+    n = v3_cross(v3_sub(v3_load(v + 3), a), v3_sub(v3_load(v + 6), a));
+    if (n.x == 0 && n.y == 0 && n.z == 0) {
+        warning_at(lx, lx->line, "T: triangle with zero area (collinear vertices) dropped");
+        f[0] = NAN;
+        b->ndropped++;
+    } else if (!float_normal_ok(f)) {
+        warning_at(lx, lx->line, "T: triangle too thin for single precision (no normal) dropped");
+        f[0] = NAN;
+        b->ndropped++;
+    }
+    if (push_triangle(b, f, mat) != 0) return out_of_memory(lx);
+    return 0;
+}
+
+static void parse_entry(Lexer *lx, Builder *b)
+{
+    const char *s = lx->p;
+    char c = *s, buf[FOUND_BUF];
+    if (!ends_field(s[1], 0) ||
+        !(c == 'G' || c == 'C' || c == 'M' || c == 'L' || c == 'S' || c == 'T')) {
+        if (c >= 'a' && c <= 'z' && ends_field(s[1], 0))
+            error_at(lx, lx->line, "unknown entry type %s (entry letters are upper case)",
+                     describe(s, buf));
+        else
+            error_at(lx, lx->line, "unknown entry type %s (expected G, C, M, L, S or T)",
+                     describe(s, buf));
+        return;
+    }
+    lx->p = s + 1;
+    switch (c) {
+    case 'G': parse_g(lx, b); break;
+    case 'C': parse_c(lx, b); break;
+    case 'M': parse_m(lx, b); break;
+    case 'L': parse_l(lx, b); break;
+    case 'S': parse_s(lx, b); break;
+    default:  parse_t(lx, b); break;
+    }
+}
+
+/* The line pass: every line once; after an error, on with the next line. */
+static void parse_lines(Lexer *lx, Builder *b)
+{
+    const char *p = lx->p, *nl;
+    while (p < lx->end && lx->nerrors <= SCENE_MAX_ERRORS && !lx->fatal) {
+        lx->line++;
+        while (is_blank(*p)) p++;
+        lx->p = p;
+        if (*p == '#')
+            skip_comment(lx);
+        else if (*p == '\r' && p[1] != '\n')
+            error_at(lx, lx->line, "lone carriage return (lines end in LF or CRLF)");
+        else if (*p != '\n' && *p != '\r' && *p != '\0') {
+            if ((unsigned char)*p < 0x20 || *p == 0x7f)
+                error_at(lx, lx->line, "control character '\\x%02x' in the line",
+                         (unsigned char)*p);
+            else
+                parse_entry(lx, b);
+        }
+        nl = memchr(lx->p, '\n', (size_t)(lx->end - lx->p));
+        p = nl ? nl + 1 : lx->end;
+    }
+}
+
+/* ------------------------------------------------------------------ */
+/* checks that span entries (§4), run when every line parsed           */
+
+typedef struct Issue {
+    unsigned long line;
+    char msg[112];
+} Issue;
+
+typedef struct Issues {
+    Issue  item[SCENE_MAX_ERRORS + 1];
+    int    n;
+} Issues;
+
+/* keep the SCENE_MAX_ERRORS + 1 lowest lines */
+static void add_issue(Issues *is, unsigned long line, const char *fmt, ...)
+{
+    va_list ap;
+    int i, worst = 0;
+    if (is->n < (int)(sizeof is->item / sizeof is->item[0])) {
+        i = is->n++;
+    } else {
+        for (i = 1; i < is->n; i++)
+            if (is->item[i].line > is->item[worst].line) worst = i;
+        if (line >= is->item[worst].line) return;
+        i = worst;
+    }
+    is->item[i].line = line;
+    va_start(ap, fmt);
+    vsnprintf(is->item[i].msg, sizeof is->item[i].msg, fmt, ap);
+    va_end(ap);
+}
+
+static int cmp_issue(const void *a, const void *b)
+{
+    const Issue *x = a, *y = b;
+    return x->line < y->line ? -1 : x->line > y->line;
+}
+
+typedef struct IndexLine {
+    int32_t       index;
+    uint32_t      slot;
+    unsigned long line;
+} IndexLine;
+
+static int cmp_index_line(const void *a, const void *b)
+{
+    const IndexLine *x = a, *y = b;
+    if (x->index != y->index) return x->index < y->index ? -1 : 1;
+    return x->line < y->line ? -1 : x->line > y->line;
+}
+
+/* slot of material INDEX in the sorted table, or UINT32_MAX */
+static uint32_t find_material(const Material *mat, uint32_t n, int32_t index)
+{
+    uint32_t lo = 0, hi = n;
+    while (lo < hi) {
+        uint32_t mid = lo + (hi - lo) / 2;
+        if (mat[mid].index < index) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo < n && mat[lo].index == index ? lo : UINT32_MAX;
+}
+
+/* slot of each raw material index in RAW[0..N), written back if WRITE;
+ * returns how many have no M entry */
+static uint32_t map_materials(const Scene *sc, uint32_t *raw, uint32_t n, int write)
+{
+    uint32_t i, slot = UINT32_MAX, nbad = 0;
+    int32_t last = 0;
+    for (i = 0; i < n; i++) {
+        int32_t idx = (int32_t)raw[i];
+        if (i == 0 || idx != last) slot = find_material(sc->mat, sc->nmat, idx);
+        last = idx;
+        if (slot == UINT32_MAX) nbad++;
+        else if (write) raw[i] = slot;
+    }
+    return nbad;
+}
+
+/* Map the raw material indices of S and T to slots. If some are unknown,
+ * nothing is mapped and each unknown one becomes an issue on its line, found
+ * by walking the text again: every line parsed, so its first letter says
+ * which entry it is. */
+static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
+{
+    uint32_t isph = 0, itri = 0;
+    unsigned long line = 0;
+    const char *p;
+    if (map_materials(sc, sc->sph_mat, sc->nsph, 0) + map_materials(sc, sc->tri_mat, sc->ntri, 0) == 0) {
+        map_materials(sc, sc->sph_mat, sc->nsph, 1);
+        map_materials(sc, sc->tri_mat, sc->ntri, 1);
+        return;
+    }
+    for (p = lx->p; p < lx->end;) {
+        const char *nl = memchr(p, '\n', (size_t)(lx->end - p));
+        line++;
+        while (is_blank(*p)) p++;
+        if (*p == 'S' || *p == 'T') {
+            int32_t raw = (int32_t)(*p == 'S' ? sc->sph_mat[isph++] : sc->tri_mat[itri++]);
+            if (find_material(sc->mat, sc->nmat, raw) == UINT32_MAX)
+                add_issue(is, line, "%c: material %ld is not defined (no M entry)", *p, (long)raw);
+        }
+        p = nl ? nl + 1 : lx->end;
+    }
+}
+
+static void check_duplicates(Scene *sc, Builder *b, Issues *is, int cameras, IndexLine *il)
+{
+    uint32_t i, n = cameras ? sc->ncam : sc->nmat;
+    for (i = 0; i < n; i++) {
+        il[i].index = cameras ? sc->cam[i].index : sc->mat[i].index;
+        il[i].line = cameras ? b->cam_line[i] : b->mat_line[i];
+        il[i].slot = i;
+    }
+    qsort(il, n, sizeof *il, cmp_index_line);
+    for (i = 1; i < n; i++)
+        if (il[i].index == il[i - 1].index) {
+            uint32_t first = i - 1;
+            while (first > 0 && il[first - 1].index == il[i].index) first--;
+            add_issue(is, il[i].line, "%c: duplicate %s index %ld (first defined on line %lu)",
+                      cameras ? 'C' : 'M', cameras ? "camera" : "material",
+                      (long)il[i].index, il[first].line);
+        }
+}
+
+/* Drop the zero-area triangles (marked by a NaN first coordinate) and renumber
+ * the sphere order (triangles written before each sphere) to match. */
+static void compact_triangles(Scene *sc)
+{
+    uint32_t i, j = 0, s = 0, seen = 0;
+    for (i = 0; i < sc->ntri; i++) {
+        while (s < sc->nsph && sc->sph_order[s] == seen) sc->sph_order[s++] = j;
+        seen++;
+        if (isnan(sc->tri_v[9 * (size_t)i])) continue;
+        if (j != i) {
+            memmove(sc->tri_v + 9 * (size_t)j, sc->tri_v + 9 * (size_t)i, 9 * sizeof *sc->tri_v);
+            sc->tri_mat[j] = sc->tri_mat[i];
+        }
+        j++;
+    }
+    for (; s < sc->nsph; s++) sc->sph_order[s] = j;
+    sc->ntri = j;
+}
+
+static int check_scene(Lexer *lx, Builder *b)
+{
+    Scene *sc = b->sc;
+    Issues *is;
+    IndexLine *il;
+    Material *sorted;
+    uint32_t i, n;
+    int k;
+    is = calloc(1, sizeof *is);
+    n = sc->nmat > sc->ncam ? sc->nmat : sc->ncam;
+    il = malloc((n ? n : 1) * sizeof *il);
+    sorted = malloc((sc->nmat ? sc->nmat : 1) * sizeof *sorted);
+    if (is == NULL || il == NULL || sorted == NULL) {
+        free(is); free(il); free(sorted);
+        return out_of_memory(lx);
+    }
+    if (b->ng == 0) error_at(lx, 0, "no G entry (image size, depth, background, ambient)");
+    for (i = 1; i < b->ng && i < sizeof b->g_lines / sizeof b->g_lines[0]; i++)
+        add_issue(is, b->g_lines[i], "G: duplicate G entry (the first is on line %lu)",
+                  b->g_lines[0]);
+    check_duplicates(sc, b, is, 1, il);
+    check_duplicates(sc, b, is, 0, il);
+    /* the materials in index order: slots for S and T */
+    for (i = 0; i < sc->nmat; i++) sorted[i] = sc->mat[il[i].slot];
+    free(sc->mat);
+    sc->mat = sorted;
+    resolve_materials(lx, sc, is);
+    qsort(is->item, (size_t)is->n, sizeof is->item[0], cmp_issue);
+    for (k = 0; k < is->n && lx->nerrors <= SCENE_MAX_ERRORS; k++)
+        error_at(lx, is->item[k].line, "%s", is->item[k].msg);
+    free(is);
+    free(il);
+    if (lx->nerrors > 0) return -1;
+    if (b->ndropped > 0) compact_triangles(sc);
+    if (sc->ncam == 0) warning_at(lx, 0, "no camera (C entry): nothing to render");
+    return 0;
+}
+
+/* ------------------------------------------------------------------ */
+/* the file                                                            */
+
+/* The whole file, read() into one buffer with a '\0' after it. */
+static int read_whole_file(const char *path, char **out, size_t *len)
+{
+    struct stat st;
+    char *buf = NULL, *nb;
+    size_t cap, n = 0;
+    ssize_t got;
+    int fd, saved;
+    *out = NULL;
+    *len = 0;
+    fd = open(path, O_RDONLY);
+    if (fd < 0) return -1;
+    if (fstat(fd, &st) != 0) goto fail;
+    if (S_ISDIR(st.st_mode)) {
+        errno = EISDIR;
+        goto fail;
+    }
+    cap = 65536;
+    if (S_ISREG(st.st_mode) && st.st_size > 0) {
+        if ((uintmax_t)st.st_size >= SIZE_MAX / 2) {
+            errno = ENOMEM;
+            goto fail;
+        }
+        cap = (size_t)st.st_size + 1;     /* +1: EOF is seen without a regrow */
+    }
+    buf = malloc(cap + 1);
+    if (buf == NULL) {
+        errno = ENOMEM;
+        goto fail;
+    }
+    for (;;) {
+        if (n == cap) {
+            if (cap > SIZE_MAX / 4) {
+                errno = ENOMEM;
+                goto fail;
+            }
+            nb = realloc(buf, cap * 2 + 1);
+            if (nb == NULL) {
+                errno = ENOMEM;
+                goto fail;
+            }
+            buf = nb;
+            cap *= 2;
+        }
+        got = read(fd, buf + n, cap - n);
+        if (got < 0) {
+            if (errno == EINTR) continue;
+            goto fail;
+        }
+        if (got == 0) break;
+        n += (size_t)got;
+    }
+    close(fd);
+    buf[n] = '\0';
+    *out = buf;
+    *len = n;
+    return 0;
+fail:
+    saved = errno;
+    free(buf);
+    close(fd);
+    errno = saved;
+    return -1;
+}
+
+/* Parse BUF[0..LEN) with BUF[LEN] == '\0'; may write into BUF. */
+static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len)
+{
+    Builder b;
+    char *nul;
+    unsigned long nul_line = 0;
+    memset(&b, 0, sizeof b);
+    b.sc = sc;
+    lx->p = buf;
+    lx->end = buf + len;
+    /* §4: a NUL is reported on its own line, after the lines before it;
+     * nothing after it is read. */
+    nul = memchr(buf, '\0', len);
+    if (nul != NULL) {
+        char *ls = nul;
+        const char *q;
+        while (ls > buf && ls[-1] != '\n') ls--;
+        nul_line = 1;
+        for (q = buf; (q = memchr(q, '\n', (size_t)(ls - q))) != NULL; q++) nul_line++;
+        *ls = '\0';
+        lx->end = ls;
+    }
+    if (len >= 3 && (unsigned char)buf[0] == 0xef && (unsigned char)buf[1] == 0xbb &&
+        (unsigned char)buf[2] == 0xbf && lx->end >= buf + 3)
+        lx->p = buf + 3;                  /* §3: UTF-8 byte-order mark */
+    {
+        const char *start = lx->p;
+        parse_lines(lx, &b);
+        if (nul_line > 0 && lx->nerrors <= SCENE_MAX_ERRORS)
+            error_at(lx, nul_line, "NUL byte in the file (not a text scene?)");
+        lx->p = start;
+        if (lx->nerrors == 0) check_scene(lx, &b);
+    }
+    if (!lx->quiet && lx->nwarnings > SCENE_MAX_WARNINGS)
+        fprintf(lx->diag, "%s: warning: %ld more warnings\n", lx->path,
+                lx->nwarnings - SCENE_MAX_WARNINGS);
+    free(b.mat_line);
+    free(b.cam_line);
+    if (lx->nerrors > 0) {
+        scene_free(sc);
+        return -1;
+    }
+    return 0;
+}
+
+static void lex_init(Lexer *lx, const char *path, FILE *diag, int quiet)
+{
+    memset(lx, 0, sizeof *lx);
+    lx->path = path;
+    lx->diag = diag;
+    lx->quiet = quiet;
+}
+
+int scene_load(Scene *sc, const char *path, FILE *diag, int quiet)
+{
+    Lexer lx;
+    char *buf;
+    size_t len;
+    int rc;
+    memset(sc, 0, sizeof *sc);
+    lex_init(&lx, path, diag, quiet);
+    if (read_whole_file(path, &buf, &len) != 0) {
+        error_at(&lx, 0, "cannot read: %s", strerror(errno));
+        return -1;
+    }
+    rc = parse_buffer(sc, &lx, buf, len);
+    free(buf);
+    return rc;
+}
+
+int scene_parse(Scene *sc, const char *name, const char *text, size_t len,
+                FILE *diag, int quiet)
+{
+    Lexer lx;
+    char *buf;
+    int rc;
+    memset(sc, 0, sizeof *sc);
+    lex_init(&lx, name, diag, quiet);
+    buf = malloc(len + 1);
+    if (buf == NULL) {
+        error_at(&lx, 0, "out of memory");
+        return -1;
+    }
+    memcpy(buf, text, len);
+    buf[len] = '\0';
+    rc = parse_buffer(sc, &lx, buf, len);
+    free(buf);
+    return rc;
+}
+
+void scene_free(Scene *sc)
+{
+    free(sc->mat);
+    free(sc->cam);
+    free(sc->light);
+    free(sc->sph_x);
+    free(sc->sph_y);
+    free(sc->sph_z);
+    free(sc->sph_r);
+    free(sc->sph_mat);
+    free(sc->sph_order);
+    free(sc->tri_v);
+    free(sc->tri_mat);
+    memset(sc, 0, sizeof *sc);
+}
