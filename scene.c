@@ -131,10 +131,30 @@ static const char *describe(const char *s, char *out)
     return out;
 }
 
+/* §3: a byte that no line may hold (a CR is one unless an LF follows) */
+static inline int is_control(const char *s)
+{
+    unsigned char c = (unsigned char)*s;
+    if (c == '\r') return s[1] != '\n';
+    return (c < 0x20 && c != '\t' && c != '\n' && c != '\0') || c == 0x7f;
+}
+
+/* "X: control character '\x0c' where WHAT was expected"; NULL if S is fine */
+static int control_error(Lexer *lx, char entry, const char *what, const char *s)
+{
+    if (*s == '\r')
+        return error_at(lx, lx->line, "%c: lone carriage return (lines end in LF or CRLF)%s%s%s",
+                        entry, what ? " where " : "", what ? what : "", what ? " was expected" : "");
+    return error_at(lx, lx->line, "%c: control character '\\x%02x'%s%s%s", entry,
+                    (unsigned char)*s, what ? " where " : "", what ? what : "",
+                    what ? " was expected" : "");
+}
+
 /* "X: expected WHAT, found '...'" for the entry of letter X */
 static int expected(Lexer *lx, char entry, const char *what, const char *at)
 {
     char buf[FOUND_BUF];
+    if (is_control(at)) return control_error(lx, entry, what, at);
     return error_at(lx, lx->line, "%c: expected %s, found %s", entry, what,
                     describe(at, buf));
 }
@@ -384,9 +404,7 @@ static int end_entry(Lexer *lx, char entry)
     p = lx->p;
     if (*p == '#') return skip_comment(lx);
     if (*p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n')) return 0;
-    if ((unsigned char)*p < 0x20 || *p == 0x7f)
-        return error_at(lx, lx->line, "%c: control character '\\x%02x' in the entry",
-                        entry, (unsigned char)*p);
+    if (is_control(p)) return control_error(lx, entry, NULL, p);
     return error_at(lx, lx->line, "%c: unexpected extra field %s", entry, describe(p, buf));
 }
 
