@@ -28,7 +28,9 @@ tests/ppmdiff: tests/ppmdiff.c
 test: raytracer $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer
 
+include bench/Makefile.inc
+
 clean:
-	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS)
+	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss
 
 .PHONY: all test clean

@@ -60,10 +60,8 @@ missing=
 for s in $SCENES; do [ -f "$OUT/$s.txt" ] || missing="$missing $s"; done
 if [ -n "$missing" ]; then
     echo "bench: generating$missing at SCALE=$NSCALE into $OUT" >&2
-    t0=$(date +%s)
     # shellcheck disable=SC2086
     "$GEN" -s "$NSCALE" "$OUT" $missing >&2 || { echo "bench: error: $GEN failed" >&2; exit 1; }
-    echo "bench: generated in $(($(date +%s) - t0))s" >&2
     echo "$NSCALE" > "$OUT/SCALE" || exit 1
 fi
 
