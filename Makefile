@@ -3,8 +3,8 @@ CC      ?= cc
 CFLAGS  ?= -O2
 CFLAGS  += -std=c99 -pedantic -Wall -Wextra
 LDLIBS   = -lm -lpthread
-OBJS     = raytracer.o scene.o grid.o trace.o ppm.o
-LIBOBJS  = scene.o grid.o trace.o ppm.o
+OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o
+LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o
 TESTS    = tests/test_scene tests/test_trace
 TOOLS    = tests/ppmdiff
 
@@ -13,11 +13,12 @@ all: raytracer
 raytracer: $(OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(OBJS) $(LDLIBS)
 
-raytracer.o: raytracer.c grid.h ppm.h scene.h trace.h vec.h
-scene.o: scene.c scene.h vec.h
-grid.o: grid.c grid.h scene.h vec.h
+raytracer.o: raytracer.c grid.h mem.h ppm.h scene.h trace.h vec.h
+scene.o: scene.c mem.h scene.h vec.h
+grid.o: grid.c grid.h mem.h scene.h vec.h
 trace.o: trace.c trace.h grid.h scene.h vec.h
 ppm.o: ppm.c ppm.h
+mem.o: mem.c mem.h
 
 tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h
 	$(CC) $(CFLAGS) -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)

@@ -8,6 +8,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "mem.h"
+
 #define GRID_LAMBDA     2.0           /* cells per primitive */
 #define GRID_MAX_AXIS   4096
 #define GRID_MAX_CELLS  (1u << 26)
@@ -449,7 +451,7 @@ int grid_build(Grid *g, const Scene *sc, int brute)
         return -1;
     }
     g->nprim = sc->ntri + sc->nsph;
-    g->sph = malloc((sc->nsph ? sc->nsph : 1) * 4 * sizeof *g->sph);
+    g->sph = mem_alloc((sc->nsph ? sc->nsph : 1) * 4 * sizeof *g->sph);
     if (g->sph == NULL) goto nomem;
     for (s = 0; s < sc->nsph; s++) {
         g->sph[4 * (size_t)s] = sc->sph_x[s];
@@ -483,8 +485,9 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     if (brute) return 0;
     choose_resolution(g);
     g->ncells = (size_t)g->n[0] * g->n[1] * g->n[2];
-    g->cell_start = calloc(g->ncells + 1, sizeof *g->cell_start);
+    g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);
     if (g->cell_start == NULL) goto nomem;
+    memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
     /* The margin keeps a primitive in every cell its float hit points can
      * fall in: hit points are off by ulps of the coordinates. */
     margin = g->maxabs * (1.0 / 262144.0);
@@ -502,7 +505,7 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     /* cell_start[c] = end of cell c; the scatter below counts it down to
      * the start, walking primitives backwards so each cell stays ascending */
     for (c = 1; c <= g->ncells; c++) g->cell_start[c] += g->cell_start[c - 1];
-    g->cell_prims = malloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
+    g->cell_prims = mem_alloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
     if (g->cell_prims == NULL) goto nomem;
     for (p = g->nprim; p-- > 0;) {
         int c0[3], c1[3], x, y, z;
@@ -521,8 +524,8 @@ nomem:
 
 void grid_free(Grid *g)
 {
-    free(g->sph);
-    free(g->cell_start);
-    free(g->cell_prims);
+    mem_free(g->sph);
+    mem_free(g->cell_start);
+    mem_free(g->cell_prims);
     memset(g, 0, sizeof *g);
 }

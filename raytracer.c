@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include "grid.h"
+#include "mem.h"
 #include "ppm.h"
 #include "scene.h"
 #include "trace.h"
@@ -280,7 +281,7 @@ static int run_scene(const char *path, const Options *opt)
         fprintf(stderr, "stats: %s: parse=%.3fs build=%.3fs primitives=%lu\n", path,
                 t1 - t0, t2 - t1, (unsigned long)sc.nsph + sc.ntri);
     if (sc.ncam > 0) {
-        rgb = malloc((size_t)sc.width * (size_t)sc.height * 3);
+        rgb = mem_alloc((size_t)sc.width * (size_t)sc.height * 3);
         if (rgb == NULL) {
             fprintf(stderr, "%s: error: out of memory for a %ldx%ld image\n", path,
                     (long)sc.width, (long)sc.height);
@@ -329,7 +330,7 @@ static int run_scene(const char *path, const Options *opt)
         free(out);
     }
     pthread_mutex_destroy(&job.lock);
-    free(rgb);
+    mem_free(rgb);
     grid_free(&g);
     scene_free(&sc);
     return status;
@@ -340,6 +341,7 @@ int main(int argc, char **argv)
     Options opt;
     int first = parse_options(argc, argv, &opt), i, status = EXIT_OK;
     if (first < 0) return -1 - first;
+
     if (first >= argc) return usage_error("no scene file given%s", "");
     /* §2: a file size limit is a write error (EFBIG), not a signal */
     signal(SIGXFSZ, SIG_IGN);

@@ -1,5 +1,8 @@
 /* scene.c - the scene reader: one file -> one Scene (SPEC §3, §4). */
 #define _POSIX_C_SOURCE 200809L
+#if defined(__linux__)
+#define _DEFAULT_SOURCE             /* MAP_ANONYMOUS */
+#endif
 #include "scene.h"
 
 #include <errno.h>
@@ -9,9 +12,11 @@
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "mem.h"
 #include "vec.h"
 
 typedef struct Lexer {
@@ -417,7 +422,7 @@ static void *resized(void *p, size_t n, size_t size, int *fail)
 {
     void *q;
     if (*fail) return p;
-    if (n == 0 || n > SIZE_MAX / size || (q = realloc(p, n * size)) == NULL) {
+    if (n == 0 || n > SIZE_MAX / size || (q = mem_realloc(p, n * size)) == NULL) {
         *fail = 1;
         return p;
     }
@@ -889,9 +894,9 @@ static int check_scene(Lexer *lx, Builder *b)
     is = calloc(1, sizeof *is);
     n = sc->nmat > sc->ncam ? sc->nmat : sc->ncam;
     il = malloc((n ? n : 1) * sizeof *il);
-    sorted = malloc((sc->nmat ? sc->nmat : 1) * sizeof *sorted);
+    sorted = mem_alloc((sc->nmat ? sc->nmat : 1) * sizeof *sorted);
     if (is == NULL || il == NULL || sorted == NULL) {
-        free(is); free(il); free(sorted);
+        free(is); free(il); mem_free(sorted);
         return out_of_memory(lx);
     }
     if (b->ng == 0) error_at(lx, 0, "no G entry (image size, depth, background, ambient)");
@@ -902,7 +907,7 @@ static int check_scene(Lexer *lx, Builder *b)
     check_duplicates(sc, b, is, 0, il);
     /* the materials in index order: slots for S and T */
     for (i = 0; i < sc->nmat; i++) sorted[i] = sc->mat[il[i].slot];
-    free(sc->mat);
+    mem_free(sc->mat);
     sc->mat = sorted;
     resolve_materials(lx, sc, is);
     qsort(is->item, (size_t)is->n, sizeof is->item[0], cmp_issue);
@@ -919,16 +924,63 @@ static int check_scene(Lexer *lx, Builder *b)
 /* ------------------------------------------------------------------ */
 /* the file                                                            */
 
-/* The whole file, read() into one buffer with a '\0' after it. */
-static int read_whole_file(const char *path, char **out, size_t *len)
+/* The scene text with a '\0' after it: BUF[LEN] == '\0'. MAPPED is the size
+ * of the mapping when the file is mapped, 0 when BUF is malloc'd. */
+typedef struct Text {
+    char  *buf;
+    size_t len, mapped;
+} Text;
+
+/* A regular file mapped privately (writable: the reader may cut it at a NUL)
+ * over an anonymous mapping one page longer, so the byte after the file is
+ * a zero even when its size is a multiple of the page size. Mapping reads
+ * the page cache in place: no copy, no fresh memory to clear - a third of the
+ * reading time of a 130 MB scene. -1 when the system cannot: read instead. */
+static int map_file(int fd, size_t len, Text *t)
+{
+#if defined(__linux__) && defined(MAP_ANONYMOUS)
+    long page = sysconf(_SC_PAGESIZE);
+    size_t size;
+    void *base, *f;
+    if (page <= 0 || len > SIZE_MAX - 2 * (size_t)page) return -1;
+    size = (len / (size_t)page + 1) * (size_t)page;
+    base = mmap(NULL, size, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (base == MAP_FAILED) return -1;
+    f = mmap(base, len, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_FIXED, fd, 0);
+    if (f == MAP_FAILED) {
+        munmap(base, size);
+        return -1;
+    }
+    t->buf = base;
+    t->len = len;
+    t->mapped = size;
+    t->buf[len] = '\0';
+    return 0;
+#else
+    (void)fd; (void)len; (void)t;
+    return -1;
+#endif
+}
+
+static void text_free(Text *t)
+{
+#if defined(__linux__) && defined(MAP_ANONYMOUS)
+    if (t->mapped > 0) munmap(t->buf, t->mapped);
+    else
+#endif
+        mem_free(t->buf);
+    memset(t, 0, sizeof *t);
+}
+
+/* The whole file: mapped, or read() into one buffer. -1 with errno. */
+static int read_whole_file(const char *path, Text *t)
 {
     struct stat st;
     char *buf = NULL, *nb;
     size_t cap, n = 0;
     ssize_t got;
     int fd, saved;
-    *out = NULL;
-    *len = 0;
+    memset(t, 0, sizeof *t);
     fd = open(path, O_RDONLY);
     if (fd < 0) return -1;
     if (fstat(fd, &st) != 0) goto fail;
@@ -942,9 +994,13 @@ static int read_whole_file(const char *path, char **out, size_t *len)
             errno = ENOMEM;
             goto fail;
         }
+        if (map_file(fd, (size_t)st.st_size, t) == 0) {
+            close(fd);
+            return 0;
+        }
         cap = (size_t)st.st_size + 1;     /* +1: EOF is seen without a regrow */
     }
-    buf = malloc(cap + 1);
+    buf = mem_alloc(cap + 1);
     if (buf == NULL) {
         errno = ENOMEM;
         goto fail;
@@ -955,7 +1011,7 @@ static int read_whole_file(const char *path, char **out, size_t *len)
                 errno = ENOMEM;
                 goto fail;
             }
-            nb = realloc(buf, cap * 2 + 1);
+            nb = mem_realloc(buf, cap * 2 + 1);
             if (nb == NULL) {
                 errno = ENOMEM;
                 goto fail;
@@ -973,12 +1029,12 @@ static int read_whole_file(const char *path, char **out, size_t *len)
     }
     close(fd);
     buf[n] = '\0';
-    *out = buf;
-    *len = n;
+    t->buf = buf;
+    t->len = n;
     return 0;
 fail:
     saved = errno;
-    free(buf);
+    mem_free(buf);
     close(fd);
     errno = saved;
     return -1;
@@ -1020,8 +1076,8 @@ static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len)
     if (!lx->quiet && lx->nwarnings > SCENE_MAX_WARNINGS)
         fprintf(lx->diag, "%s: warning: %ld more warnings\n", lx->path,
                 lx->nwarnings - SCENE_MAX_WARNINGS);
-    free(b.mat_line);
-    free(b.cam_line);
+    mem_free(b.mat_line);
+    mem_free(b.cam_line);
     if (lx->nerrors > 0) {
         scene_free(sc);
         return -1;
@@ -1040,17 +1096,16 @@ static void lex_init(Lexer *lx, const char *path, FILE *diag, int quiet)
 int scene_load(Scene *sc, const char *path, FILE *diag, int quiet)
 {
     Lexer lx;
-    char *buf;
-    size_t len;
+    Text text;
     int rc;
     memset(sc, 0, sizeof *sc);
     lex_init(&lx, path, diag, quiet);
-    if (read_whole_file(path, &buf, &len) != 0) {
+    if (read_whole_file(path, &text) != 0) {
         error_at(&lx, 0, "cannot read: %s", strerror(errno));
         return -1;
     }
-    rc = parse_buffer(sc, &lx, buf, len);
-    free(buf);
+    rc = parse_buffer(sc, &lx, text.buf, text.len);
+    text_free(&text);
     return rc;
 }
 
@@ -1076,16 +1131,16 @@ int scene_parse(Scene *sc, const char *name, const char *text, size_t len,
 
 void scene_free(Scene *sc)
 {
-    free(sc->mat);
-    free(sc->cam);
-    free(sc->light);
-    free(sc->sph_x);
-    free(sc->sph_y);
-    free(sc->sph_z);
-    free(sc->sph_r);
-    free(sc->sph_mat);
-    free(sc->sph_order);
-    free(sc->tri_v);
-    free(sc->tri_mat);
+    mem_free(sc->mat);
+    mem_free(sc->cam);
+    mem_free(sc->light);
+    mem_free(sc->sph_x);
+    mem_free(sc->sph_y);
+    mem_free(sc->sph_z);
+    mem_free(sc->sph_r);
+    mem_free(sc->sph_mat);
+    mem_free(sc->sph_order);
+    mem_free(sc->tri_v);
+    mem_free(sc->tri_mat);
     memset(sc, 0, sizeof *sc);
 }

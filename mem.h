@@ -1,0 +1,16 @@
+/* mem.h - large buffers (SPEC §8: scene files of hundreds of MB). */
+#ifndef MEM_H
+#define MEM_H
+
+#include <stddef.h>
+
+/* Like malloc, realloc and free, for the few big arrays (scene text and
+ * primitives, grid, image). On Linux, blocks of a few MB are mappings of
+ * their own: they grow by remapping, never by copying, and are marked for
+ * huge pages - fresh memory otherwise costs a page fault each 4 KB. Blocks
+ * are 64-byte aligned. A pointer from here goes back through mem_free only. */
+void *mem_alloc(size_t n);
+void *mem_realloc(void *p, size_t n);
+void  mem_free(void *p);
+
+#endif
