@@ -1,0 +1,865 @@
+/* tests/test_trace.c - unit tests of the intersection tests, the grid
+ * (watertight, equal to brute force, ties) and shading (SPEC §5, §6, §7). */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "grid.h"
+#include "scene.h"
+#include "trace.h"
+#include "vec.h"
+#include "check.h"
+
+#define PI 3.14159265358979323846
+
+/* ------------------------------------------------------------------ */
+/* helpers                                                             */
+
+typedef struct Buf {
+    char  *s;
+    size_t n, cap;
+} Buf;
+
+static void bprintf(Buf *b, const char *fmt, ...)
+{
+    va_list ap;
+    int k;
+    for (;;) {
+        size_t room = b->cap - b->n;
+        if (b->s != NULL) {
+            va_start(ap, fmt);
+            k = vsnprintf(b->s + b->n, room, fmt, ap);
+            va_end(ap);
+            if (k < 0) exit(2);
+            if ((size_t)k < room) {
+                b->n += (size_t)k;
+                return;
+            }
+        }
+        b->cap = b->cap ? b->cap * 2 : 65536;
+        b->s = realloc(b->s, b->cap);
+        if (b->s == NULL) {
+            fprintf(stderr, "test_trace: out of memory\n");
+            exit(2);
+        }
+    }
+}
+
+/* TEXT parsed into SC (errors to stderr); 0 or -1 */
+static int load(Scene *sc, const char *text)
+{
+    int rc = scene_parse(sc, "mem.txt", text, strlen(text), stderr, 1);
+    if (rc != 0) fprintf(stderr, "  (scene above did not parse)\n");
+    return rc;
+}
+
+static uint64_t xorshift(uint64_t *s)
+{
+    uint64_t x = *s;
+    x ^= x << 13;
+    x ^= x >> 7;
+    x ^= x << 17;
+    return *s = x;
+}
+
+/* uniform in [0, 1) */
+static double unif(uint64_t *s)
+{
+    return (double)(xorshift(s) >> 11) * (1.0 / 9007199254740992.0);
+}
+
+static double range(uint64_t *s, double lo, double hi)
+{
+    return lo + (hi - lo) * unif(s);
+}
+
+static Vec3 rand_dir(uint64_t *s)
+{
+    for (;;) {
+        Vec3 v = v3(range(s, -1, 1), range(s, -1, 1), range(s, -1, 1));
+        double l2 = v3_dot(v, v);
+        if (l2 > 1e-4 && l2 <= 1) return v3_scale(v, 1 / sqrt(l2));
+    }
+}
+
+static Vec3 unit(Vec3 v)
+{
+    return v3_scale(v, 1 / sqrt(v3_dot(v, v)));
+}
+
+static Vec3 tri_vertex(const Scene *sc, uint32_t t, int k)
+{
+    const float *v = sc->tri_v + 9 * (size_t)t + 3 * k;
+    return v3(v[0], v[1], v[2]);
+}
+
+static int close_to(double a, double b)
+{
+    return fabs(a - b) <= 1e-9 * (fabs(b) > 1 ? fabs(b) : 1);
+}
+
+static int vclose(Vec3 a, double x, double y, double z)
+{
+    return close_to(a.x, x) && close_to(a.y, y) && close_to(a.z, z);
+}
+
+/* ------------------------------------------------------------------ */
+/* the primitive tests                                                 */
+
+static void test_sphere(void)
+{
+    Ray r;
+    double t;
+    uint64_t st = 12345;
+    int k, nbad = 0;
+    const Vec3 c = v3(0, 0, -5);
+
+    ray_init(&r, v3(0, 0, 0), v3(0, 0, -1));
+    t = -1;
+    CHECK(grid_sphere_test(&r, c, 1, 0, INFINITY, &t) == 1 && t == 4);
+    CHECK(grid_sphere_test(&r, c, 1, 4, INFINITY, &t) == 1 && t == 6);     /* (tmin, tmax) */
+    CHECK(grid_sphere_test(&r, c, 1, 4.5, INFINITY, &t) == 1 && t == 6);
+    CHECK(grid_sphere_test(&r, c, 1, 0, 4, &t) == 0);
+    CHECK(grid_sphere_test(&r, c, 1, 0, 5, &t) == 1 && t == 4);
+    CHECK(grid_sphere_test(&r, c, 1, 6, INFINITY, &t) == 0);
+    CHECK(grid_sphere_test(&r, c, 1, 4.5, 5.5, &t) == 0);
+    /* misses */
+    CHECK(grid_sphere_test(&r, v3(0, 1.5, -5), 1, 0, INFINITY, &t) == 0);
+    ray_init(&r, v3(0, 0, 0), v3(0, 1, 0));
+    CHECK(grid_sphere_test(&r, c, 1, 0, INFINITY, &t) == 0);
+    /* grazing: a tangent ray at distance exactly r hits once; just outside misses */
+    ray_init(&r, v3(-5, 1, 0), v3(1, 0, 0));
+    CHECK(grid_sphere_test(&r, v3(0, 0, 0), 1, 0, INFINITY, &t) == 1 && t == 5);
+    ray_init(&r, v3(-5, nextafter(1.0, 2.0), 0), v3(1, 0, 0));
+    CHECK(grid_sphere_test(&r, v3(0, 0, 0), 1, 0, INFINITY, &t) == 0);
+    ray_init(&r, v3(-5, 1.0000001, 0), v3(1, 0, 0));
+    CHECK(grid_sphere_test(&r, v3(0, 0, 0), 1, 0, INFINITY, &t) == 0);
+    ray_init(&r, v3(-5, nextafter(1.0, 0.0), 0), v3(1, 0, 0));
+    CHECK(grid_sphere_test(&r, v3(0, 0, 0), 1, 0, INFINITY, &t) == 1 && fabs(t - 5) < 1e-7);
+    /* origin inside: the far root */
+    ray_init(&r, c, v3(0, 0, -1));
+    CHECK(grid_sphere_test(&r, c, 1, 0, INFINITY, &t) == 1 && t == 1);
+    ray_init(&r, v3(0, 0, -4.5), v3(0, 0, -1));
+    CHECK(grid_sphere_test(&r, c, 1, 0, INFINITY, &t) == 1 && t == 1.5);
+    ray_init(&r, v3(0, 0, -4.5), v3(0, 0, 1));
+    CHECK(grid_sphere_test(&r, c, 1, 0, INFINITY, &t) == 1 && t == 0.5);
+    /* behind the origin: nothing for tmin 0; the first root for a lower tmin */
+    ray_init(&r, v3(0, 0, 0), v3(0, 0, -1));
+    CHECK(grid_sphere_test(&r, v3(0, 0, 5), 1, 0, INFINITY, &t) == 0);
+    CHECK(grid_sphere_test(&r, v3(0, 0, 5), 1, -10, INFINITY, &t) == 1 && t == -6);
+    /* random spheres and rays: a hit lies on the sphere, a miss passes outside */
+    for (k = 0; k < 20000; k++) {
+        Vec3 o = v3(range(&st, -10, 10), range(&st, -10, 10), range(&st, -10, 10));
+        Vec3 cc = v3(range(&st, -10, 10), range(&st, -10, 10), range(&st, -10, 10));
+        Vec3 d = k % 2 ? unit(v3_sub(v3_madd(cc, rand_dir(&st), range(&st, 0, 3)), o)) : rand_dir(&st);
+        double rad = range(&st, 0.1, 3), tc, dist;
+        Vec3 oc = v3_sub(cc, o);
+        int hit;
+        ray_init(&r, o, d);
+        hit = grid_sphere_test(&r, cc, rad, 0, INFINITY, &t);
+        tc = v3_dot(oc, d);                          /* closest approach */
+        dist = v3_len(v3_sub(oc, v3_scale(d, tc)));
+        if (hit) {
+            double e = v3_len(v3_sub(v3_madd(o, d, t), cc)) - rad;
+            if (!(t > 0) || fabs(e) > 1e-9) nbad++;
+            if (v3_len(oc) > rad * (1 + 1e-9) && t > tc + 1e-9) nbad++;  /* not the near root */
+        } else if (dist < rad * (1 - 1e-9) && (tc > rad || v3_len(oc) < rad)) {
+            nbad++;                                  /* the line enters ahead of o */
+        }
+    }
+    CHECK(nbad == 0);
+}
+
+static void test_triangle(void)
+{
+    static const float tri[9] = {-1, -1, -5, 3, -1, -5, -1, 3, -5};
+    static const float rev[9] = {-1, -1, -5, -1, 3, -5, 3, -1, -5};
+    static const float right[9] = {0, 0, -5, 2, 0, -5, 0, 2, -5};
+    static const float flat[9] = {0, 0, -5, 1, 0, -5, 2, 0, -5};
+    static const float point[9] = {1, 1, -5, 1, 1, -5, 1, 1, -5};
+    static const float alongz[9] = {0, 0, -1, 0, 0, -2, 0, 0, -3};
+    Ray r;
+    float t;
+    uint64_t st = 777;
+    int k, hits = 0;
+
+    ray_init(&r, v3(0, 0, 0), v3(0, 0, -1));
+    t = 0;
+    CHECK(grid_triangle_test(&r, tri, &t) == 1 && t == 5);
+    t = 0;
+    CHECK(grid_triangle_test(&r, rev, &t) == 1 && t == 5);          /* two-sided */
+    ray_init(&r, v3(0, 0, -10), v3(0, 0, 1));
+    CHECK(grid_triangle_test(&r, tri, &t) == 1 && t == 5);          /* from behind */
+    CHECK(grid_triangle_test(&r, rev, &t) == 1 && t == 5);
+    /* behind the origin: reported, with a negative t */
+    ray_init(&r, v3(0, 0, 0), v3(0, 0, 1));
+    CHECK(grid_triangle_test(&r, tri, &t) == 1 && t == -5);
+    /* misses */
+    ray_init(&r, v3(0, 0, 0), unit(v3(1, 0, -1)));
+    CHECK(grid_triangle_test(&r, tri, &t) == 0);
+    ray_init(&r, v3(1.5, 1.5, 0), v3(0, 0, -1));
+    CHECK(grid_triangle_test(&r, tri, &t) == 0);
+    ray_init(&r, v3(0, 0, 0), v3(1, 0, 0));                          /* parallel */
+    CHECK(grid_triangle_test(&r, tri, &t) == 0);
+    /* through a vertex, through an edge: on the boundary counts */
+    {
+        static const double at[6][2] = {{0, 0}, {2, 0}, {0, 2}, {1, 0}, {0, 1}, {1, 1}};
+        for (k = 0; k < 6; k++) {
+            ray_init(&r, v3(at[k][0], at[k][1], 0), v3(0, 0, -1));
+            t = 0;
+            CHECK(grid_triangle_test(&r, right, &t) == 1 && t == 5);
+            ray_init(&r, v3(at[k][0], at[k][1], -9), v3(0, 0, 1));
+            t = 0;
+            CHECK(grid_triangle_test(&r, right, &t) == 1 && t == 4);
+        }
+        ray_init(&r, v3(1, -1e-6, 0), v3(0, 0, -1));                 /* just outside */
+        CHECK(grid_triangle_test(&r, right, &t) == 0);
+        ray_init(&r, v3(1.0000001, 1.0000001, 0), v3(0, 0, -1));
+        CHECK(grid_triangle_test(&r, right, &t) == 0);
+    }
+    /* a zero-area triangle never hits */
+    ray_init(&r, v3(0.5, 0, 0), v3(0, 0, -1));
+    hits += grid_triangle_test(&r, flat, &t);
+    ray_init(&r, v3(1, 0, 0), v3(0, 0, -1));
+    hits += grid_triangle_test(&r, flat, &t);
+    ray_init(&r, v3(0, 0, 0), v3(0, 0, -1));
+    hits += grid_triangle_test(&r, flat, &t);
+    ray_init(&r, v3(1, 1, 0), v3(0, 0, -1));
+    hits += grid_triangle_test(&r, point, &t);
+    ray_init(&r, v3(0, 0, 0), v3(0, 0, -1));
+    hits += grid_triangle_test(&r, alongz, &t);
+    ray_init(&r, v3(1, -3, -5), v3(0, 1, 0));                        /* in its line */
+    hits += grid_triangle_test(&r, flat, &t);
+    /* random rays: at the single point of POINT, and near (not exactly on:
+     * that is a measure-zero case left to rounding) the segment of FLAT */
+    for (k = 0; k < 5000; k++) {
+        Vec3 o = v3(range(&st, -3, 3), range(&st, -3, 3), range(&st, -3, 3));
+        Vec3 p = v3(range(&st, 0, 2), (k % 2 ? 1 : -1) * range(&st, 1e-4, 1e-2), -5);
+        ray_init(&r, o, unit(v3_sub(p, o)));
+        hits += grid_triangle_test(&r, flat, &t);
+        ray_init(&r, o, unit(v3_sub(v3(1, 1, -5), o)));
+        hits += grid_triangle_test(&r, point, &t);
+    }
+    CHECK(hits == 0);
+    /* random rays at random points of a random triangle: a hit, with
+     * o + t d on the triangle's plane; both windings agree */
+    {
+        int nbad = 0;
+        for (k = 0; k < 20000; k++) {
+            float v[9], w[9];
+            Vec3 a, b, c, n, o, p, d;
+            double s1 = range(&st, 0.01, 0.98), s2 = range(&st, 0.01, 0.99 - s1), e;
+            float t2 = 0;
+            int i;
+            for (i = 0; i < 9; i++) v[i] = (float)range(&st, -5, 5);
+            for (i = 0; i < 3; i++) {
+                w[i] = v[i];
+                w[3 + i] = v[6 + i];
+                w[6 + i] = v[3 + i];
+            }
+            a = v3(v[0], v[1], v[2]); b = v3(v[3], v[4], v[5]); c = v3(v[6], v[7], v[8]);
+            n = v3_cross(v3_sub(b, a), v3_sub(c, a));
+            if (v3_len(n) < 1) continue;             /* skip slivers */
+            n = unit(n);
+            p = v3_add(a, v3_add(v3_scale(v3_sub(b, a), s1), v3_scale(v3_sub(c, a), s2)));
+            o = v3(range(&st, -8, 8), range(&st, -8, 8), range(&st, -8, 8));
+            d = unit(v3_sub(p, o));
+            if (fabs(v3_dot(d, n)) < 0.05) continue;   /* skip grazing angles */
+            ray_init(&r, o, d);
+            if (!grid_triangle_test(&r, v, &t) || !grid_triangle_test(&r, w, &t2)) {
+                nbad++;
+                continue;
+            }
+            e = v3_dot(v3_sub(v3_madd(o, d, t), a), n);
+            if (fabs(e) > 1e-4 || fabs(t - t2) > 1e-4 * (1 + fabs(t))) nbad++;
+        }
+        CHECK(nbad == 0);
+    }
+}
+
+/* ------------------------------------------------------------------ */
+/* watertightness                                                      */
+
+static Vec3 put(Vec3 c, double rad, Vec3 u)
+{
+    return v3_madd(c, u, rad);
+}
+
+/* an octahedron subdivided LEVEL times, its vertices pushed onto the sphere */
+static void subdivide(Buf *b, Vec3 c, double rad, Vec3 p, Vec3 q, Vec3 s, int level)
+{
+    if (level == 0) {
+        Vec3 x = put(c, rad, p), y = put(c, rad, q), z = put(c, rad, s);
+        bprintf(b, "T (%.17g %.17g %.17g) (%.17g %.17g %.17g) (%.17g %.17g %.17g) 0\n",
+                x.x, x.y, x.z, y.x, y.y, y.z, z.x, z.y, z.z);
+    } else {
+        Vec3 pq = unit(v3_add(p, q)), qs = unit(v3_add(q, s)), sp = unit(v3_add(s, p));
+        subdivide(b, c, rad, p, pq, sp, level - 1);
+        subdivide(b, c, rad, pq, q, qs, level - 1);
+        subdivide(b, c, rad, sp, qs, s, level - 1);
+        subdivide(b, c, rad, pq, qs, sp, level - 1);
+    }
+}
+
+static void sphere_mesh(Buf *b, Vec3 c, double rad, int level)
+{
+    int sx, sy, sz;
+    for (sx = -1; sx <= 1; sx += 2)
+        for (sy = -1; sy <= 1; sy += 2)
+            for (sz = -1; sz <= 1; sz += 2) {
+                Vec3 x = v3(sx, 0, 0), y = v3(0, sy, 0), z = v3(0, 0, sz);
+                if (sx * sy * sz > 0) subdivide(b, c, rad, x, y, z, level);
+                else subdivide(b, c, rad, x, z, y, level);
+            }
+}
+
+static void tri_line3(Buf *b, const double *p, const double *q, const double *r)
+{
+    bprintf(b, "T (%.17g %.17g %.17g) (%.17g %.17g %.17g) (%.17g %.17g %.17g) 0\n",
+            p[0], p[1], p[2], q[0], q[1], q[2], r[0], r[1], r[2]);
+}
+
+/* a cube [lo, lo + size]^3, each face an N x N grid of squares, 2 triangles each */
+static void cube_mesh(Buf *b, double lo, double size, int n)
+{
+    int axis, side, i, j, k;
+    for (axis = 0; axis < 3; axis++)
+        for (side = 0; side < 2; side++)
+            for (i = 0; i < n; i++)
+                for (j = 0; j < n; j++) {
+                    double q[4][3], f = lo + side * size;
+                    static const int corner[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+                    for (k = 0; k < 4; k++) {
+                        q[k][axis] = f;
+                        q[k][(axis + 1) % 3] = lo + size * (i + corner[k][0]) / n;
+                        q[k][(axis + 2) % 3] = lo + size * (j + corner[k][1]) / n;
+                    }
+                    if ((i + j) % 2) {    /* both diagonals occur */
+                        tri_line3(b, q[0], q[1], q[2]);
+                        tri_line3(b, q[0], q[2], q[3]);
+                    } else {
+                        tri_line3(b, q[0], q[1], q[3]);
+                        tri_line3(b, q[1], q[2], q[3]);
+                    }
+                }
+}
+
+/* the ray from O through P hits the mesh, in both the grid and brute force */
+static int hits_mesh(const Grid *g, const Grid *bf, Vec3 o, Vec3 d, int *shown)
+{
+    Ray r;
+    Hit h;
+    int a, b;
+    ray_init(&r, o, d);
+    a = grid_nearest(g, &r, 0, INFINITY, &h);
+    b = grid_nearest(bf, &r, 0, INFINITY, &h);
+    if (a && b) return 1;
+    if ((*shown)++ < 5)
+        fprintf(stderr, "  leak: o (%.17g %.17g %.17g) d (%.17g %.17g %.17g) grid %d brute %d\n",
+                o.x, o.y, o.z, d.x, d.y, d.z, a, b);
+    return 0;
+}
+
+static void watertight_sphere(void)
+{
+    const Vec3 c = v3(0.25, -0.5, 0.75);
+    const double rad = 2;
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 4242;
+    uint32_t t;
+    int e, k, nmiss = 0, nray = 0, shown = 0;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "C 0 (0 0 9) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n");
+    sphere_mesh(&b, c, rad, 3);
+    CHECK(load(&sc, b.s) == 0 && sc.ntri == 512);
+    free(b.s);
+    CHECK(grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0);
+    for (t = 0; t < sc.ntri; t++)
+        for (e = 0; e < 3; e++) {
+            Vec3 a = tri_vertex(&sc, t, e), z = tri_vertex(&sc, t, (e + 1) % 3);
+            for (k = 0; k < 6; k++) {
+                /* the vertex, the midpoint, random points of the edge */
+                double s = k == 0 ? 0 : k == 1 ? 0.5 : unif(&st);
+                Vec3 p = v3_madd(a, v3_sub(z, a), s);
+                Vec3 in = v3_madd(c, rand_dir(&st), range(&st, 0, 0.5 * rad));
+                Vec3 out = v3_add(v3_madd(c, v3_sub(p, c), 3),
+                                  v3_scale(rand_dir(&st), range(&st, 0, 0.2)));
+                nmiss += !hits_mesh(&g, &bf, in, unit(v3_sub(p, in)), &shown);
+                nmiss += !hits_mesh(&g, &bf, c, unit(v3_sub(p, c)), &shown);
+                nmiss += !hits_mesh(&g, &bf, out, unit(v3_sub(p, out)), &shown);
+                nray += 3;
+            }
+        }
+    /* the octahedron's own vertices, along the axes, from outside and inside */
+    for (k = 0; k < 6; k++) {
+        Vec3 ax = v3(k % 3 == 0, k % 3 == 1, k % 3 == 2);
+        if (k >= 3) ax = v3_scale(ax, -1);
+        nmiss += !hits_mesh(&g, &bf, v3_madd(c, ax, 3 * rad), v3_scale(ax, -1), &shown);
+        nmiss += !hits_mesh(&g, &bf, c, ax, &shown);
+        nray += 2;
+    }
+    /* from inside, any direction */
+    for (k = 0; k < 5000; k++) {
+        Vec3 in = v3_madd(c, rand_dir(&st), range(&st, 0, 0.9 * rad));
+        nmiss += !hits_mesh(&g, &bf, in, rand_dir(&st), &shown);
+        nray++;
+    }
+    CHECK(nray > 14000);
+    CHECK(nmiss == 0);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
+static void watertight_cube(void)
+{
+    const double lo = -1.25, size = 3.5;   /* grid lines at exact multiples of 0.4375 */
+    const int n = 8;
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 99;
+    int i, j, axis, side, nmiss = 0, shown = 0;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "C 0 (0 0 9) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n");
+    cube_mesh(&b, lo, size, n);
+    CHECK(load(&sc, b.s) == 0 && sc.ntri == 6 * 64 * 2);
+    free(b.s);
+    CHECK(grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0);
+    /* axis-parallel rays exactly through the grid lines and their crossings
+     * (shared edges and vertices, edge functions exactly zero) */
+    for (axis = 0; axis < 3; axis++)
+        for (side = 0; side < 2; side++)
+            for (i = 1; i < n; i++)
+                for (j = 0; j <= 2 * n; j++) {
+                    double o[3], d[3] = {0, 0, 0}, f = lo + side * size;
+                    double x = lo + size * i / n, y = lo + size * j / (2 * n);
+                    if (j == 0 || j == 2 * n) continue;
+                    d[axis] = side ? 1 : -1;
+                    o[(axis + 1) % 3] = x;
+                    o[(axis + 2) % 3] = y;
+                    o[axis] = lo + size / 2;                        /* inside */
+                    nmiss += !hits_mesh(&g, &bf, v3(o[0], o[1], o[2]), v3(d[0], d[1], d[2]), &shown);
+                    o[axis] = f + (side ? 4 : -4);                  /* outside */
+                    d[axis] = -d[axis];
+                    nmiss += !hits_mesh(&g, &bf, v3(o[0], o[1], o[2]), v3(d[0], d[1], d[2]), &shown);
+                    /* swap the roles: the line along the other direction */
+                    o[(axis + 1) % 3] = y;
+                    o[(axis + 2) % 3] = x;
+                    nmiss += !hits_mesh(&g, &bf, v3(o[0], o[1], o[2]), v3(d[0], d[1], d[2]), &shown);
+                }
+    /* oblique rays from inside at random points of every edge, the cube's
+     * own edges and corners included */
+    for (i = 0; i < (int)sc.ntri; i++)
+        for (j = 0; j < 3; j++) {
+            Vec3 a = tri_vertex(&sc, (uint32_t)i, j), z = tri_vertex(&sc, (uint32_t)i, (j + 1) % 3);
+            Vec3 p = v3_madd(a, v3_sub(z, a), j == 0 ? 0 : unif(&st));
+            Vec3 in = v3(range(&st, lo + 0.1, lo + size - 0.1), range(&st, lo + 0.1, lo + size - 0.1),
+                         range(&st, lo + 0.1, lo + size - 0.1));
+            nmiss += !hits_mesh(&g, &bf, in, unit(v3_sub(p, in)), &shown);
+        }
+    CHECK(nmiss == 0);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
+/* ------------------------------------------------------------------ */
+/* grid against brute force                                            */
+
+static void tri_line(Buf *b, Vec3 p, Vec3 q, Vec3 r, int mat)
+{
+    bprintf(b, "T (%.9g %.9g %.9g) (%.9g %.9g %.9g) (%.9g %.9g %.9g) %d\n",
+            p.x, p.y, p.z, q.x, q.y, q.z, r.x, r.y, r.z, mat);
+}
+
+/* A random scene at SCALE (FLAT: every triangle in the plane z = 0): small
+ * and large triangles and spheres, interleaved, some written twice (TWIN[p]:
+ * the earlier copy of primitive p, or p). Returns the number of primitives. */
+static uint32_t random_scene(Buf *b, uint64_t *st, double scale, int flat, uint32_t *twin)
+{
+    enum { NSMALL = 400 };
+    uint32_t ntri = 0, nsph = 0, i;
+    /* primitive numbers are only known once all triangles are counted:
+     * remember (kind, index within kind) of each twin pair */
+    uint32_t tw_kind[64], tw_a[64], tw_b[64], ntw = 0;
+    int k;
+    b->n = 0;
+    bprintf(b, "G 8 8 0 (0 0 0) (0 0 0)\nC 0 (0 0 100) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n");
+    for (k = 0; k < 4; k++)
+        bprintf(b, "M %d (0.1 0.1 0.1) (0.5 0.5 0.5) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n", k);
+    for (k = 0; k < NSMALL; k++) {
+        int kind = (int)(xorshift(st) % 16);
+        int dup = ntw < 64 && xorshift(st) % 12 == 0;
+        Vec3 c = v3(range(st, -10, 10), range(st, -10, 10), flat ? 0 : range(st, -10, 10));
+        if (kind < 10 || (flat && kind < 13)) {          /* small triangle */
+            double s = range(st, 0.2, 2);
+            Vec3 p = v3_madd(c, rand_dir(st), s), q = v3_madd(c, rand_dir(st), s);
+            Vec3 r = v3_madd(c, rand_dir(st), s);
+            if (flat) p.z = q.z = r.z = 0;
+            tri_line(b, v3_scale(p, scale), v3_scale(q, scale), v3_scale(r, scale), k % 4);
+            if (dup) {
+                tri_line(b, v3_scale(p, scale), v3_scale(q, scale), v3_scale(r, scale), (k + 1) % 4);
+                tw_kind[ntw] = 0; tw_a[ntw] = ntri; tw_b[ntw] = ntri + 1; ntw++;
+                ntri++;
+            }
+            ntri++;
+        } else if (kind == 10) {                          /* large triangle */
+            Vec3 p = v3(range(st, -15, 15), range(st, -15, 15), range(st, -15, 15));
+            Vec3 q = v3(range(st, -15, 15), range(st, -15, 15), range(st, -15, 15));
+            Vec3 r = v3(range(st, -15, 15), range(st, -15, 15), range(st, -15, 15));
+            if (flat) p.z = q.z = r.z = 0;
+            tri_line(b, v3_scale(p, scale), v3_scale(q, scale), v3_scale(r, scale), k % 4);
+            ntri++;
+        } else {                                          /* sphere */
+            double rad = kind == 15 && xorshift(st) % 4 == 0 ? range(st, 3, 8) : range(st, 0.05, 1);
+            int n2 = dup ? 2 : 1, m;
+            for (m = 0; m < n2; m++)
+                bprintf(b, "S (%.9g %.9g %.9g) %.9g %d\n", c.x * scale, c.y * scale, c.z * scale,
+                        rad * scale, (k + m) % 4);
+            if (dup) {
+                tw_kind[ntw] = 1; tw_a[ntw] = nsph; tw_b[ntw] = nsph + 1; ntw++;
+            }
+            nsph += (uint32_t)n2;
+        }
+    }
+    for (i = 0; i < ntri + nsph; i++) twin[i] = i;
+    for (i = 0; i < ntw; i++) {
+        uint32_t off = tw_kind[i] ? ntri : 0;
+        twin[off + tw_b[i]] = off + tw_a[i];
+    }
+    return ntri + nsph;
+}
+
+/* a random point of primitive P */
+static Vec3 point_on(const Scene *sc, uint32_t p, uint64_t *st)
+{
+    if (p < sc->ntri) {
+        Vec3 a = tri_vertex(sc, p, 0), b = tri_vertex(sc, p, 1), c = tri_vertex(sc, p, 2);
+        double s = unif(st), t = unif(st);
+        if (s + t > 1) {
+            s = 1 - s;
+            t = 1 - t;
+        }
+        return v3_add(a, v3_add(v3_scale(v3_sub(b, a), s), v3_scale(v3_sub(c, a), t)));
+    }
+    p -= sc->ntri;
+    return v3_madd(v3(sc->sph_x[p], sc->sph_y[p], sc->sph_z[p]), rand_dir(st), sc->sph_r[p]);
+}
+
+static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
+{
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = seed;
+    uint32_t twin[1024], nprim;
+    int k, nbad = 0, nany = 0, nlater = 0, nhit = 0, shown = 0;
+    nprim = random_scene(&b, &st, scale, flat, twin);
+    CHECK(load(&sc, b.s) == 0 && sc.ntri + sc.nsph == nprim);
+    free(b.s);
+    if (sc.ntri + sc.nsph != nprim) {
+        scene_free(&sc);
+        return;
+    }
+    CHECK(grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0);
+    CHECK(g.ncells > 1);
+    for (k = 0; k < 4000; k++) {
+        Vec3 o, d;
+        double tmin = 0, tmax = INFINITY;
+        Hit hg, hb;
+        Ray r;
+        int fg, fb, ag, ab, mode = k % 8;
+        if (k % 2) o = v3(range(&st, -12, 12), range(&st, -12, 12), range(&st, -12, 12));
+        else do {
+            o = v3(range(&st, -40, 40), range(&st, -40, 40), range(&st, -40, 40));
+        } while (v3_maxabs(o) < 16);
+        o = v3_scale(o, scale);
+        if (mode < 4) {                  /* at a point of a primitive */
+            d = v3_sub(point_on(&sc, (uint32_t)(xorshift(&st) % nprim), &st), o);
+            if (v3_maxabs(d) == 0) d = v3(1, 0, 0);
+            d = unit(d);
+        } else if (mode < 6) {
+            d = rand_dir(&st);
+        } else {                         /* along an axis, or in a coordinate plane */
+            int a = (int)(xorshift(&st) % 3);
+            d = rand_dir(&st);
+            if (mode == 6) d = v3(a == 0 ? (d.x < 0 ? -1 : 1) : 0, a == 1 ? (d.y < 0 ? -1 : 1) : 0,
+                                  a == 2 ? (d.z < 0 ? -1 : 1) : 0);
+            else d = unit(v3(a == 0 ? 0 : d.x, a == 1 ? 0 : d.y, a == 2 ? 0 : d.z));
+        }
+        if (xorshift(&st) % 2) tmin = range(&st, 0, 20) * scale;
+        if (xorshift(&st) % 2) tmax = tmin + range(&st, 0, 40) * scale;
+        ray_init(&r, o, d);
+        hg.t = hb.t = -1;
+        hg.prim = hb.prim = UINT32_MAX;
+        fg = grid_nearest(&g, &r, tmin, tmax, &hg);
+        fb = grid_nearest(&bf, &r, tmin, tmax, &hb);
+        ag = grid_any(&g, &r, tmin, tmax);
+        ab = grid_any(&bf, &r, tmin, tmax);
+        if (fg != fb || (fb && (hg.prim != hb.prim || hg.t != hb.t))) {
+            nbad++;
+            if (shown++ < 5)
+                fprintf(stderr, "  grid %d %u %.17g, brute %d %u %.17g: o (%.17g %.17g %.17g) "
+                        "d (%.17g %.17g %.17g) t (%.17g %.17g)\n", fg, hg.prim, hg.t, fb, hb.prim,
+                        hb.t, o.x, o.y, o.z, d.x, d.y, d.z, tmin, tmax);
+        }
+        if (ag != ab || ab != fb) nany++;
+        if (fb) {
+            double th = hb.t;
+            nhit++;
+            if (!(th > tmin && th < tmax)) nbad++;
+            if (twin[hb.prim] != hb.prim) nlater++;     /* the later copy won a tie */
+            /* the open interval up to the hit holds nothing; past it, both
+             * find the same next surface (a clipped primary ray's re-cast) */
+            if (grid_nearest(&g, &r, tmin, th, &hg) || grid_nearest(&bf, &r, tmin, th, &hb) ||
+                grid_any(&g, &r, tmin, th) || grid_any(&bf, &r, tmin, th))
+                nbad++;
+            fg = grid_nearest(&g, &r, th, INFINITY, &hg);
+            fb = grid_nearest(&bf, &r, th, INFINITY, &hb);
+            if (fg != fb || (fb && (hg.prim != hb.prim || hg.t != hb.t || !(hb.t > th)))) nbad++;
+            if (grid_any(&g, &r, th, INFINITY) != fb || grid_any(&bf, &r, th, INFINITY) != fb) nany++;
+        }
+    }
+    CHECK(nbad == 0);
+    CHECK(nany == 0);
+    CHECK(nlater == 0);
+    CHECK(nhit > 1000);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
+static void test_grid_vs_brute(void)
+{
+    grid_vs_brute_one(1, 0, 1);
+    grid_vs_brute_one(1, 0, 2);
+    grid_vs_brute_one(0.001, 0, 3);
+    grid_vs_brute_one(1, 1, 4);                  /* flat: one cell thick */
+    grid_vs_brute_one(1e13, 0, 5);               /* beyond the float range */
+    grid_vs_brute_one(1e-14, 0, 6);              /* below it */
+}
+
+/* ------------------------------------------------------------------ */
+/* §6 ties                                                             */
+
+/* nearest along -z from the origin, in the grid and brute force: prim */
+static int tie_winner(const char *text, double want_t, uint32_t *winner)
+{
+    Scene sc;
+    Grid g, bf;
+    Ray r;
+    Hit hg, hb;
+    int ok;
+    Buf b = {NULL, 0, 0};
+    int k;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nC 0 (0 0 9) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n"
+                "M 1 (1 0 0) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "M 2 (0 1 0) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n%s", text);
+    for (k = 0; k < 40; k++)                     /* fillers, so the grid has cells */
+        bprintf(&b, "S (%d %d %d) 0.25 1\nT (%d 0 -20) (%d 1 -20) (%d 0 -21) 2\n",
+                k % 5 * 4 - 8, k / 5 % 4 * 4 - 8, -10 - k % 3 * 4, k - 20, k - 20, k - 19);
+    if (load(&sc, b.s) != 0) {
+        free(b.s);
+        return 0;
+    }
+    free(b.s);
+    ok = grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0;
+    ray_init(&r, v3(0, 0, 0), v3(0, 0, -1));
+    ok = ok && grid_nearest(&g, &r, 0, INFINITY, &hg) && grid_nearest(&bf, &r, 0, INFINITY, &hb) &&
+         hg.prim == hb.prim && hg.t == want_t && hb.t == want_t;
+    /* the same through trace's own ray path: a hit from farther away */
+    ray_init(&r, v3(0, 0, 3), v3(0, 0, -1));
+    ok = ok && grid_nearest(&g, &r, 0, INFINITY, &hg) && hg.prim == hb.prim;
+    *winner = hb.prim;
+    /* report in the terms of the file: a triangle index, or ntri + sphere */
+    if (ok && hb.prim >= sc.ntri) *winner = 1000 + (hb.prim - sc.ntri);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+    return ok;
+}
+
+static void test_ties(void)
+{
+    uint32_t w = 0;
+    const char *t1 = "T (-1 -1 -5) (3 -1 -5) (-1 3 -5) 1\n";
+    const char *t2 = "T (-1 -1 -5) (3 -1 -5) (-1 3 -5) 2\n";
+    const char *t2r = "T (-1 -1 -5) (-1 3 -5) (3 -1 -5) 2\n";   /* the other winding */
+    const char *s1 = "S (0 0 -6) 1 1\n";
+    const char *s2 = "S (0 0 -6) 1 2\n";
+    char text[512];
+    /* two identical triangles: the first written (triangle 0) */
+    snprintf(text, sizeof text, "%s%s", t1, t2);
+    CHECK(tie_winner(text, 5, &w) && w == 0);
+    snprintf(text, sizeof text, "%s%s", t2r, t1);
+    CHECK(tie_winner(text, 5, &w) && w == 0);
+    /* two identical spheres: sphere 0 */
+    snprintf(text, sizeof text, "%s%s", s1, s2);
+    CHECK(tie_winner(text, 5, &w) && w == 1000);
+    snprintf(text, sizeof text, "%s%s", s2, s1);
+    CHECK(tie_winner(text, 5, &w) && w == 1000);
+    /* a sphere and a triangle both at t = 5: the one written first */
+    snprintf(text, sizeof text, "%s%s", s1, t2);
+    CHECK(tie_winner(text, 5, &w) && w == 1000);
+    snprintf(text, sizeof text, "%s%s", t2, s1);
+    CHECK(tie_winner(text, 5, &w) && w == 0);
+    /* the filler triangles are written after: sphere first, even behind them */
+    snprintf(text, sizeof text, "T (50 50 50) (51 50 50) (50 51 50) 1\n%s%s", s2, t1);
+    CHECK(tie_winner(text, 5, &w) && w == 1000);
+    snprintf(text, sizeof text, "T (50 50 50) (51 50 50) (50 51 50) 1\n%s%s", t1, s2);
+    CHECK(tie_winner(text, 5, &w) && w == 1);
+    /* three at once: sphere, triangle, sphere */
+    snprintf(text, sizeof text, "%s%s%s", s2, t1, s1);
+    CHECK(tie_winner(text, 5, &w) && w == 1000);
+    snprintf(text, sizeof text, "%s%s%s", t1, s2, s1);
+    CHECK(tie_winner(text, 5, &w) && w == 0);
+}
+
+/* ------------------------------------------------------------------ */
+/* §5, §7 shading                                                      */
+
+/* the radiance of the 1x1 image of TEXT, and the rays issued */
+static int render1(const char *text, Vec3 *L, uint64_t *rays)
+{
+    Scene sc;
+    Grid g;
+    View view;
+    if (load(&sc, text) != 0) return 0;
+    if (grid_build(&g, &sc, 0) != 0 || sc.ncam < 1) {
+        scene_free(&sc);
+        return 0;
+    }
+    view_init(&view, &sc, &sc.cam[0]);
+    *rays = 0;
+    *L = trace_pixel(&sc, &g, &view, 0, 0, rays);
+    grid_free(&g);
+    scene_free(&sc);
+    return 1;
+}
+
+/* A floor y = 0 seen straight down from (0 1 0); M 0 is the floor's. */
+#define FLOOR_CAM "C 0 (0 1 0) (0 -1 0) (0 0 -1) -1 1 -1 1 1 0 100\n"
+#define FLOOR     "T (-10 0 10) (10 0 10) (0 0 -10) 0\n"
+
+static void test_shading(void)
+{
+    char text[2048];
+    Vec3 L;
+    uint64_t rays = 99;
+    double E;
+
+    /* ambient only: exactly ka * ambientLight */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (100 40 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.5 0.25 1) (0.9 0.9 0.9) (0.5 0.5 0.5) 10 (0 0 0) 1 (1 1 1)\n");
+    CHECK(render1(text, &L, &rays) && L.x == 50 && L.y == 10 && L.z == 10);
+    CHECK(rays == 1);
+    /* the same seen from below: two-sided */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (100 40 10)\n"
+             "C 0 (0 -1 0) (0 1 0) (0 0 -1) -1 1 -1 1 1 0 100\n" FLOOR
+             "M 0 (0.5 0.25 1) (0.9 0.9 0.9) (0.5 0.5 0.5) 10 (0 0 0) 1 (1 1 1)\n");
+    CHECK(render1(text, &L, &rays) && L.x == 50 && L.y == 10 && L.z == 10 && rays == 1);
+    /* a sphere, ambient only */
+    snprintf(text, sizeof text, "G 1 1 3 (7 8 9) (100 40 10)\n"
+             "C 0 (0 0 0) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\nS (0 0 -5) 1 3\n"
+             "M 3 (0.5 0.25 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n");
+    CHECK(render1(text, &L, &rays) && L.x == 50 && L.y == 10 && L.z == 10 && rays == 1);
+    /* a miss: the background, exactly */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (100 40 10)\n"
+             "C 0 (0 1 0) (0 1 0) (0 0 -1) -1 1 -1 1 1 0 100\n" FLOOR
+             "M 0 (0.5 0.25 1) (0.9 0.9 0.9) (0.5 0.5 0.5) 10 (0 0 0) 1 (1 1 1)\n"
+             "L (0 4 0) (1000 1000 1000)\n");
+    CHECK(render1(text, &L, &rays) && L.x == 7 && L.y == 8 && L.z == 9);
+    CHECK(rays == 1);
+
+    /* one light straight above: diffuse kd I / (4 pi r^2), r = 4 */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0.5 0.25 1) (0 0 0) 10 (0 0 0) 1 (1 1 1)\n"
+             "L (0 4 0) (1000 2000 3000)\n");
+    E = 1 / (4 * PI * 16);
+    CHECK(render1(text, &L, &rays) && vclose(L, 1 + 0.5 * 1000 * E, 2 + 0.25 * 2000 * E, 3 + 3000 * E));
+    CHECK(rays == 2);
+    /* two such lights add up; each costs a shadow ray */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0.5 0.25 1) (0 0 0) 10 (0 0 0) 1 (1 1 1)\n"
+             "L (0 4 0) (1000 2000 3000)\nL (0 2 0) (100 0 0)\n");
+    CHECK(render1(text, &L, &rays) &&
+          vclose(L, 1 + 0.5 * 1000 * E + 0.5 * 100 / (4 * PI * 4), 2 + 0.25 * 2000 * E, 3 + 3000 * E));
+    CHECK(rays == 3);
+    /* a light below the floor: no contribution and no shadow ray */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0.5 0.25 1) (0.5 0.5 0.5) 0 (0 0 0) 1 (1 1 1)\n"
+             "L (0 -4 0) (1000 2000 3000)\n");
+    CHECK(render1(text, &L, &rays) && vclose(L, 1, 2, 3));
+    CHECK(rays == 1);
+    /* a light in shadow: the ray is issued, the light does not count */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0.5 0.25 1) (0.5 0.5 0.5) 0 (0 0 0) 1 (1 1 1)\n"
+             "M 1 (0 0 0) (0 0 0) (0 0 0) 1 (0 0 0) 1.5 (0.5 0.5 0.5)\n"
+             "L (0 4 0) (1000 2000 3000)\nS (0 2.5 0) 0.5 1\n");
+    CHECK(render1(text, &L, &rays) && vclose(L, 1, 2, 3));
+    CHECK(rays == 2);
+
+    /* specular: light at (3 4 0), r = 5, n.l = 0.8, (n.h)^2 = 0.9 */
+    E = 1000 / (4 * PI * 25);
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0.2 0.2 0.2) (0.5 1 2) 0 (0 0 0) 1 (1 1 1)\n"
+             "L (3 4 0) (1000 1000 1000)\n");
+    CHECK(render1(text, &L, &rays) &&            /* specExp 0: a factor of 1 */
+          vclose(L, 1 + E * (0.16 + 0.5), 2 + E * (0.16 + 1), 3 + E * (0.16 + 2)));
+    CHECK(rays == 2);
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0.2 0.2 0.2) (0.5 1 2) 2 (0 0 0) 1 (1 1 1)\n"
+             "L (3 4 0) (1000 1000 1000)\n");
+    CHECK(render1(text, &L, &rays) &&
+          vclose(L, 1 + E * (0.16 + 0.5 * 0.9), 2 + E * (0.16 + 0.9), 3 + E * (0.16 + 2 * 0.9)));
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0.2 0.2 0.2) (0.5 1 2) 10 (0 0 0) 1 (1 1 1)\n"
+             "L (3 4 0) (1000 1000 1000)\n");
+    E *= pow(0.9, 5);
+    CHECK(render1(text, &L, &rays) &&
+          vclose(L, 1 + 1000 / (4 * PI * 25) * 0.16 + E * 0.5, 2 + 1000 / (4 * PI * 25) * 0.16 + E,
+                 3 + 1000 / (4 * PI * 25) * 0.16 + E * 2));
+
+    /* reflection: the reflected ray goes up and meets the background */
+    snprintf(text, sizeof text, "G 1 1 1 (8 16 32) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0 0 0) (0 0 0) 1 (0.5 0.25 0.125) 1 (1 1 1)\n");
+    CHECK(render1(text, &L, &rays) && vclose(L, 1 + 4, 2 + 4, 3 + 4));
+    CHECK(rays == 2);
+    snprintf(text, sizeof text, "G 1 1 0 (8 16 32) (10 10 10)\n" FLOOR_CAM FLOOR
+             "M 0 (0.1 0.2 0.3) (0 0 0) (0 0 0) 1 (0.5 0.25 0.125) 1 (1 1 1)\n");
+    CHECK(render1(text, &L, &rays) && vclose(L, 1, 2, 3));      /* maxRayDepth 0 */
+    CHECK(rays == 1);
+
+    /* clipping: the floor at depth 1 before nearClip 2 is skipped; the ray
+     * goes on to a second floor at depth 3, and counts once */
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n"
+             "C 0 (0 1 0) (0 -1 0) (0 0 -1) -1 1 -1 1 1 2 100\n" FLOOR
+             "T (-10 -2 10) (10 -2 10) (0 -2 -10) 1\n"
+             "M 0 (0.1 0.2 0.3) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+             "M 1 (0.5 0.5 0.5) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n");
+    CHECK(render1(text, &L, &rays) && vclose(L, 5, 5, 5));
+    CHECK(rays == 1);
+    snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n"
+             "C 0 (0 1 0) (0 -1 0) (0 0 -1) -1 1 -1 1 1 0 0.5\n" FLOOR
+             "M 0 (0.1 0.2 0.3) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n");
+    CHECK(render1(text, &L, &rays) && L.x == 7 && L.y == 8 && L.z == 9);   /* beyond farClip */
+    CHECK(rays == 1);
+}
+
+int main(void)
+{
+    test_sphere();
+    test_triangle();
+    watertight_sphere();
+    watertight_cube();
+    test_grid_vs_brute();
+    test_ties();
+    test_shading();
+    return check_summary();
+}
