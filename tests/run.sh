@@ -32,6 +32,10 @@ solid_ppm() {
     while [ $n -gt 0 ]; do printf "$px"; n=$((n - 1)); done
 }
 
+for tool in "$DIFF" "$T/test_scene" "$T/test_trace"; do
+    [ -x "$tool" ] || { echo "FAIL $tool is not built: run 'make test'"; exit 1; }
+done
+
 # the scenes whose images the loop compares
 SCENES=$(ls "$T"/scenes/*.txt)
 
