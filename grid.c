@@ -10,9 +10,15 @@
 
 #include "mem.h"
 
-#define GRID_LAMBDA     2.0           /* cells per primitive */
+#include <stdio.h>
+static double envd(const char *n, double d) { const char *v = getenv(n); return v ? atof(v) : d; }
+#define GRID_LAMBDA     envd("GL", 1.0)
+#define GRID_TOPEXP     envd("GE", 1.0)
 #define GRID_MAX_AXIS   4096
 #define GRID_MAX_CELLS  (1u << 26)
+#define GRID_DENSE      ((uint32_t)envd("GD", 16))
+#define GRID_LAMBDA_SUB envd("GS", 2.0)
+#define GRID_SUB_MAX_AXIS 128
 /* Single-precision triangle tests are used while every coordinate and the
  * ray origin stay within [2^-40, 2^40] in magnitude: beyond, products of
  * three coordinates leave the float range (the scene allows 1e18). */
@@ -68,14 +74,16 @@ static inline int tri_test_f(const Ray *r, const float *v, float *tout)
     float w = bx * ay - by * ax;
     float vv = ax * cy - ay * cx;
     float det, tt;
-    if (u == 0.0f || vv == 0.0f || w == 0.0f) {
+    /* one branch for the common miss: signs that differ, none zero */
+    if (((u == 0.0f) | (vv == 0.0f) | (w == 0.0f)) == 0) {
+        const int nu = u < 0.0f, nv = vv < 0.0f, nw = w < 0.0f;
+        if ((nu ^ nv) | (nu ^ nw)) return 0;
+    } else {
         double ud = (double)cx * by - (double)cy * bx;
         double vd = (double)ax * cy - (double)ay * cx;
         double wd = (double)bx * ay - (double)by * ax;
-        if ((ud < 0 || vd < 0 || wd < 0) && (ud > 0 || vd > 0 || wd > 0)) return 0;
+        if (((ud < 0) | (vd < 0) | (wd < 0)) & ((ud > 0) | (vd > 0) | (wd > 0))) return 0;
         u = (float)ud; vv = (float)vd; w = (float)wd;
-    } else if ((u < 0 || vv < 0 || w < 0) && (u > 0 || vv > 0 || w > 0)) {
-        return 0;
     }
     det = u + vv + w;
     if (det == 0.0f) return 0;
@@ -192,169 +200,203 @@ static inline int use_double(const Grid *g, const Ray *r)
     return g->maxabs > GRID_FLOAT_MAX || g->maxabs < GRID_FLOAT_MIN || m > GRID_FLOAT_MAX;
 }
 
+#ifdef GRID_COUNT
+unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2];
+#define COUNT(k, n) (cnt_cells[k]++, cnt_tests[k] += (n))
+#else
+#define COUNT(k, n) ((void)0)
+#endif
+
 /* ------------------------------------------------------------------ */
 /* walks                                                               */
 
-typedef struct Walk {
-    int    i[3], step[3], out[3];
-    double tnext[3];
-    double slack;               /* t margin for float hit distances */
-    double t1;                  /* end of the walk */
-} Walk;
+/* One query: its range, and for a nearest query the best hit so far. */
+typedef struct Query {
+    double tmin, tmax;
+    double slack;           /* how far float hit distances may be off */
+    int    wide;            /* double-precision triangle tests */
+    int    any;             /* any hit will do (shadow rays) */
+    int    found;
+    Hit    best;
+} Query;
 
-static inline double boundary_t(const Grid *g, const Ray *r, int axis, int cell)
+/* Test the primitives of CELL; 1 when the query is answered (any) */
+static inline int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
 {
-    const double o = axis == 0 ? r->o.x : axis == 1 ? r->o.y : r->o.z;
-    return (g->lo[axis] + cell * g->cell[axis] - o) * r->inv[axis];
+    const uint32_t *p = g->cell_prims + g->cell_start[cell];
+    const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
+    double t;
+    COUNT(q->any, end - p);
+    if (q->any) {
+        for (; p < end; p++)
+            if (test_prim(g, r, *p, q->tmin, q->tmax, 0, q->wide, &t)) return 1;
+        return 0;
+    }
+    for (; p < end; p++) {
+        if (q->found && *p == q->best.prim) continue;
+        /* a tie at best.t can still win: test up to and including it */
+        if (test_prim(g, r, *p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t) &&
+            (!q->found || t < q->best.t || precedes(g, *p, q->best.prim))) {
+            q->best.t = t;
+            q->best.prim = *p;
+            q->found = 1;
+        }
+    }
+    return 0;
 }
 
-/* Set up the walk over the cells the ray crosses for t in (tmin, tmax),
- * widened by the slack; 0 if it misses the bounds. */
-static int walk_start(const Grid *g, const Ray *r, double tmin, double tmax, Walk *w)
+/* the DDA's state on one axis */
+typedef struct Axis {
+    double tnext, tdelta;       /* t of the next wall; t between walls */
+    long   stride;              /* cell index change per step */
+    int    i, step, out;        /* cell, direction, the index past the end */
+} Axis;
+
+/* Axis K of the walk through L starting at t0; cell index as in walk */
+static inline void axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
+                              double t0, long scale, Axis *a)
+{
+    double x = (o + t0 * d - L->lo[k]) * L->inv_cell[k];
+    a->i = x <= 0 ? 0 : x >= L->n[k] ? L->n[k] - 1 : (int)x;
+    if (d > 0) {
+        a->step = 1;
+        a->out = L->n[k];
+        a->tnext = (L->lo[k] + (a->i + 1) * L->cell[k] - o) * r->inv[k];
+        a->tdelta = L->cell[k] * r->inv[k];
+    } else if (d < 0) {
+        a->step = -1;
+        a->out = -1;
+        a->tnext = (L->lo[k] + a->i * L->cell[k] - o) * r->inv[k];
+        a->tdelta = -L->cell[k] * r->inv[k];
+    } else {
+        a->step = 0;
+        a->out = -2;
+        a->tnext = INFINITY;
+        a->tdelta = 0;
+    }
+    a->stride = a->step * scale;
+}
+
+/* Walk level L with a 3D-DDA over t in [ta, tb] (clipped to its box); for
+ * the top level (SUBS) each cell with a sub-grid is walked in turn. Returns
+ * 1 when the query is answered: an any hit, or a nearest hit that precedes
+ * the far wall of its cell by the slack, so no later cell can hold a nearer
+ * one. */
+static int walk(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
+                Query *q, int subs)
 {
     const double o[3] = {r->o.x, r->o.y, r->o.z}, d[3] = {r->d.x, r->d.y, r->d.z};
-    double t0 = -INFINITY, t1 = INFINITY, ts;
+    double t0 = ta, t1 = tb;
+    Axis x, y, z;
+    size_t cell;
     int k;
-    /* float distances are off by a few ulps of the coordinates involved */
-    w->slack = (v3_maxabs(r->o) + g->maxabs) * (1.0 / 262144.0);   /* 2^-18 */
     for (k = 0; k < 3; k++) {
         if (d[k] == 0) {
-            if (o[k] < g->lo[k] || o[k] > g->hi[k]) return 0;
-            continue;
+            if (o[k] < L->lo[k] || o[k] > L->hi[k]) return 0;
         } else {
-            double ta = (g->lo[k] - o[k]) * r->inv[k], tb = (g->hi[k] - o[k]) * r->inv[k];
-            if (ta > tb) {
-                double tmp = ta; ta = tb; tb = tmp;
+            double a = (L->lo[k] - o[k]) * r->inv[k], b = (L->hi[k] - o[k]) * r->inv[k];
+            if (a > b) {
+                double tmp = a; a = b; b = tmp;
             }
-            if (ta > t0) t0 = ta;
-            if (tb < t1) t1 = tb;
+            if (a > t0) t0 = a;
+            if (b < t1) t1 = b;
         }
     }
     if (!(t0 <= t1)) return 0;                 /* also a NaN direction */
-    if (tmax + w->slack < t0 || tmin - w->slack > t1) return 0;
-    ts = tmin - w->slack > t0 ? tmin - w->slack : t0;
-    w->t1 = tmax + w->slack < t1 ? tmax + w->slack : t1;
-    for (k = 0; k < 3; k++) {
-        double x = (o[k] + ts * d[k] - g->lo[k]) * g->inv_cell[k];
-        int c = x <= 0 ? 0 : x >= g->n[k] ? g->n[k] - 1 : (int)x;
-        w->i[k] = c;
-        if (d[k] > 0) {
-            w->step[k] = 1;
-            w->out[k] = g->n[k];
-            w->tnext[k] = boundary_t(g, r, k, c + 1);
-        } else if (d[k] < 0) {
-            w->step[k] = -1;
-            w->out[k] = -1;
-            w->tnext[k] = boundary_t(g, r, k, c);
-        } else {
-            w->step[k] = 0;
-            w->out[k] = -2;
-            w->tnext[k] = INFINITY;
-        }
-    }
-    return 1;
-}
-
-/* Step to the next cell; 0 when the walk leaves the grid or passes t1.
- * *texit: where the current cell ends. */
-static inline int walk_next(const Grid *g, const Ray *r, Walk *w)
-{
-    int a = w->tnext[0] < w->tnext[1] ? 0 : 1;
-    if (w->tnext[2] < w->tnext[a]) a = 2;
-    if (w->tnext[a] > w->t1) return 0;
-    w->i[a] += w->step[a];
-    if (w->i[a] == w->out[a]) return 0;
-    w->tnext[a] = boundary_t(g, r, a, w->i[a] + (w->step[a] > 0));
-    return 1;
-}
-
-static inline double walk_exit(const Walk *w)
-{
-    double t = w->tnext[0] < w->tnext[1] ? w->tnext[0] : w->tnext[1];
-    return w->tnext[2] < t ? w->tnext[2] : t;
-}
-
-static inline size_t cell_index(const Grid *g, const Walk *w)
-{
-    return ((size_t)w->i[2] * (size_t)g->n[1] + (size_t)w->i[1]) * (size_t)g->n[0] + (size_t)w->i[0];
-}
-
-static inline int nearest_in(const Grid *g, const Ray *r, const uint32_t *p, const uint32_t *end,
-                             double tmin, double tmax, int wide, Hit *best, int found)
-{
-    double t;
-    for (; p < end; p++) {
-        if (found && *p == best->prim) continue;
-        /* a tie at best->t can still win: test up to and including it */
-        if (test_prim(g, r, *p, tmin, found ? best->t : tmax, found, wide, &t)) {
-            if (!found || t < best->t || precedes(g, *p, best->prim)) {
-                best->t = t;
-                best->prim = *p;
-                found = 1;
+    axis_start(L, r, 0, o[0], d[0], t0, 1, &x);
+    axis_start(L, r, 1, o[1], d[1], t0, L->n[0], &y);
+    axis_start(L, r, 2, o[2], d[2], t0, (long)L->n[0] * L->n[1], &z);
+    cell = L->first + ((size_t)z.i * (size_t)L->n[1] + (size_t)y.i) * (size_t)L->n[0] + (size_t)x.i;
+    {
+        double tx = x.tnext, ty = y.tnext, tz = z.tnext;
+        for (;;) {
+            int32_t s;
+            double texit;
+            int axis;
+            if (tx < ty) {
+                if (tx < tz) { texit = tx; axis = 0; } else { texit = tz; axis = 2; }
+            } else {
+                if (ty < tz) { texit = ty; axis = 1; } else { texit = tz; axis = 2; }
+            }
+            if (subs && (s = g->cell_sub[cell]) >= 0) {
+                /* t0: where the walk entered this cell */
+                if (walk(g, &g->sub[s], r, t0 - q->slack, texit + q->slack, q, 0)) return 1;
+            } else if (g->cell_start[cell] != g->cell_start[cell + 1]) {
+                if (visit(g, r, cell, q)) return 1;
+            }
+            if (q->found && q->best.t < texit - q->slack) return 1;
+            if (texit > t1) return 0;
+            t0 = texit;
+            if (axis == 0) {
+                x.i += x.step;
+                if (x.i == x.out) return 0;
+                cell += (size_t)x.stride;
+                tx += x.tdelta;
+            } else if (axis == 1) {
+                y.i += y.step;
+                if (y.i == y.out) return 0;
+                cell += (size_t)y.stride;
+                ty += y.tdelta;
+            } else {
+                z.i += z.step;
+                if (z.i == z.out) return 0;
+                cell += (size_t)z.stride;
+                tz += z.tdelta;
             }
         }
     }
-    return found;
 }
 
-static int nearest_walk(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h, int wide)
+static int query(const Grid *g, const Ray *r, Query *q)
 {
-    Walk w;
-    int found = 0;
-    if (g->brute || g->ncells == 0) {
-        uint32_t p;
-        for (p = 0; p < g->nprim; p++)
-            found = nearest_in(g, r, &p, &p + 1, tmin, tmax, wide, h, found);
-        return found;
+    uint32_t p;
+    double t;
+    q->wide = use_double(g, r);
+    q->found = 0;
+    if (g->brute) {
+        for (p = 0; p < g->nprim; p++) {
+            if (!test_prim(g, r, p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t))
+                continue;
+            if (q->any) return 1;
+            if (!q->found || t < q->best.t || precedes(g, p, q->best.prim)) {
+                q->best.t = t;
+                q->best.prim = p;
+                q->found = 1;
+            }
+        }
+        return q->found;
     }
-    if (!walk_start(g, r, tmin, tmax, &w)) return 0;
-    do {
-        size_t c = cell_index(g, &w);
-        found = nearest_in(g, r, g->cell_prims + g->cell_start[c],
-                           g->cell_prims + g->cell_start[c + 1], tmin, tmax, wide, h, found);
-        /* done once the best hit precedes the cell's far wall by the slack */
-        if (found && h->t < walk_exit(&w) - w.slack) break;
-    } while (walk_next(g, r, &w));
-    return found;
+    if (g->ncells == 0) return 0;
+    /* Float hit distances are off by a few ulps of the coordinates
+     * involved: walks reach this far beyond their range. */
+    q->slack = (v3_maxabs(r->o) + g->maxabs) * (1.0 / 262144.0);   /* 2^-18 */
+    return walk(g, &g->top, r, q->tmin - q->slack, q->tmax + q->slack, q, 1) || q->found;
 }
 
 int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
 {
-    return use_double(g, r) ? nearest_walk(g, r, tmin, tmax, h, 1)
-                            : nearest_walk(g, r, tmin, tmax, h, 0);
-}
-
-static inline int any_in(const Grid *g, const Ray *r, const uint32_t *p, const uint32_t *end,
-                         double tmin, double tmax, int wide)
-{
-    double t;
-    for (; p < end; p++)
-        if (test_prim(g, r, *p, tmin, tmax, 0, wide, &t)) return 1;
-    return 0;
-}
-
-static int any_walk(const Grid *g, const Ray *r, double tmin, double tmax, int wide)
-{
-    Walk w;
-    if (g->brute || g->ncells == 0) {
-        uint32_t p;
-        for (p = 0; p < g->nprim; p++)
-            if (any_in(g, r, &p, &p + 1, tmin, tmax, wide)) return 1;
-        return 0;
-    }
-    if (!walk_start(g, r, tmin, tmax, &w)) return 0;
-    do {
-        size_t c = cell_index(g, &w);
-        if (any_in(g, r, g->cell_prims + g->cell_start[c], g->cell_prims + g->cell_start[c + 1],
-                   tmin, tmax, wide))
-            return 1;
-    } while (walk_next(g, r, &w));
-    return 0;
+    Query q;
+#ifdef GRID_COUNT
+    cnt_queries[0]++;
+#endif
+    q.tmin = tmin;
+    q.tmax = tmax;
+    q.any = 0;
+    if (!query(g, r, &q)) return 0;
+    *h = q.best;
+    return 1;
 }
 
 int grid_any(const Grid *g, const Ray *r, double tmin, double tmax)
 {
-    return use_double(g, r) ? any_walk(g, r, tmin, tmax, 1) : any_walk(g, r, tmin, tmax, 0);
+    Query q;
+#ifdef GRID_COUNT
+    cnt_queries[1]++;
+#endif
+    q.tmin = tmin;
+    q.tmax = tmax;
+    q.any = 1;
+    return query(g, r, &q);
 }
 
 /* ------------------------------------------------------------------ */
@@ -380,35 +422,40 @@ static void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
     }
 }
 
-/* cell range [c0, c1] of P's bounds, widened by the margin, per axis */
-static void prim_cells(const Grid *g, uint32_t p, double margin, int c0[3], int c1[3])
+/* the cells [c0, c1] of level L that the box [lo, hi], widened by the
+ * margin, overlaps; 0 if it misses the level's box */
+static int box_cells(const GridLevel *L, const double lo[3], const double hi[3], double margin,
+                     int c0[3], int c1[3])
 {
-    double lo[3], hi[3];
     int k;
-    prim_bounds(g, p, lo, hi);
     for (k = 0; k < 3; k++) {
-        double a = (lo[k] - margin - g->lo[k]) * g->inv_cell[k];
-        double b = (hi[k] + margin - g->lo[k]) * g->inv_cell[k];
-        c0[k] = a <= 0 ? 0 : a >= g->n[k] ? g->n[k] - 1 : (int)a;
-        c1[k] = b <= 0 ? 0 : b >= g->n[k] ? g->n[k] - 1 : (int)b;
+        double a, b;
+        if (lo[k] - margin > L->hi[k] || hi[k] + margin < L->lo[k]) return 0;
+        a = (lo[k] - margin - L->lo[k]) * L->inv_cell[k];
+        b = (hi[k] + margin - L->lo[k]) * L->inv_cell[k];
+        c0[k] = a <= 0 ? 0 : a >= L->n[k] ? L->n[k] - 1 : (int)a;
+        c1[k] = b <= 0 ? 0 : b >= L->n[k] ? L->n[k] - 1 : (int)b;
     }
+    return 1;
 }
 
-/* Cells per axis: about GRID_LAMBDA per primitive, cubes as far as the
- * bounds allow; an axis too thin for a cell gets one and the others share
- * its part. */
-static void choose_resolution(Grid *g)
+/* Cells per axis for about TARGET cells in all, as cubic as the box allows,
+ * at most MAXAXIS per axis; an axis too thin for a cell gets one and the
+ * others share its part. */
+static void choose_resolution(GridLevel *L, double target, int maxaxis)
 {
-    double ext[3], target = GRID_LAMBDA * g->nprim, vol, k;
+    double ext[3], vol, k;
     int fixed[3] = {0, 0, 0}, nfree, a, round;
-    if (target > GRID_MAX_CELLS) target = GRID_MAX_CELLS;
-    for (a = 0; a < 3; a++) ext[a] = g->hi[a] - g->lo[a];
+    for (a = 0; a < 3; a++) {
+        ext[a] = L->hi[a] - L->lo[a];
+        L->n[a] = 1;
+    }
     for (round = 0; round < 3; round++) {
         double rest = target;
         vol = 1;
         nfree = 0;
         for (a = 0; a < 3; a++) {
-            if (fixed[a]) rest /= g->n[a];
+            if (fixed[a]) rest /= L->n[a];
             else {
                 vol *= ext[a];
                 nfree++;
@@ -421,18 +468,149 @@ static void choose_resolution(Grid *g)
             if (fixed[a]) continue;
             n = ext[a] * k;
             if (!(n >= 1)) {             /* also NaN from a zero extent */
-                g->n[a] = 1;
+                L->n[a] = 1;
                 fixed[a] = 1;
             } else {
-                g->n[a] = n > GRID_MAX_AXIS ? GRID_MAX_AXIS : (int)(n + 0.5);
+                L->n[a] = n > maxaxis ? maxaxis : (int)(n + 0.5);
             }
         }
     }
     for (a = 0; a < 3; a++) {
-        if (g->n[a] < 1) g->n[a] = 1;
-        g->cell[a] = ext[a] / g->n[a];
-        g->inv_cell[a] = g->cell[a] > 0 ? 1.0 / g->cell[a] : 0;
+        if (L->n[a] < 1) L->n[a] = 1;
+        L->cell[a] = ext[a] / L->n[a];
+        L->inv_cell[a] = L->cell[a] > 0 ? 1.0 / L->cell[a] : 0;
     }
+}
+
+static size_t level_cells(const GridLevel *L)
+{
+    return (size_t)L->n[0] * (size_t)L->n[1] * (size_t)L->n[2];
+}
+
+static inline size_t cell_at(const GridLevel *L, int x, int y, int z)
+{
+    return L->first + ((size_t)z * (size_t)L->n[1] + (size_t)y) * (size_t)L->n[0] + (size_t)x;
+}
+
+/* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L its
+ * bounds overlap: counting adds one to start[cell], scattering stores P at
+ * --start[cell]. With START NULL only the number of cells is returned. */
+static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, double margin,
+                      uint32_t *start, uint32_t *prims, int fill)
+{
+    double lo[3], hi[3];
+    int c0[3], c1[3], x, y, z;
+    prim_bounds(g, p, lo, hi);
+    if (!box_cells(L, lo, hi, margin, c0, c1)) return 0;
+    for (z = c0[2]; start != NULL && z <= c1[2]; z++)
+        for (y = c0[1]; y <= c1[1]; y++)
+            for (x = c0[0]; x <= c1[0]; x++) {
+                size_t c = cell_at(L, x, y, z);
+                if (fill) prims[--start[c]] = p;
+                else start[c]++;
+            }
+    return (uint64_t)(c1[0] - c0[0] + 1) * (c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1);
+}
+
+/* A dense top cell's sub-grid: the cell's box shrunk to its primitives. */
+static void sub_level(const Grid *g, const GridLevel *top, size_t c, double margin,
+                      GridLevel *L)
+{
+    const uint32_t *p = g->cell_prims + g->cell_start[c], *end = g->cell_prims + g->cell_start[c + 1];
+    size_t n = (size_t)(end - p), rest = c;
+    int idx[3], k;
+    double blo[3], bhi[3];
+    idx[0] = (int)(rest % (size_t)top->n[0]);
+    rest /= (size_t)top->n[0];
+    idx[1] = (int)(rest % (size_t)top->n[1]);
+    idx[2] = (int)(rest / (size_t)top->n[1]);
+    for (k = 0; k < 3; k++) {
+        blo[k] = INFINITY;
+        bhi[k] = -INFINITY;
+    }
+    for (; p < end; p++) {
+        double lo[3], hi[3];
+        prim_bounds(g, *p, lo, hi);
+        for (k = 0; k < 3; k++) {
+            if (lo[k] - margin < blo[k]) blo[k] = lo[k] - margin;
+            if (hi[k] + margin > bhi[k]) bhi[k] = hi[k] + margin;
+        }
+    }
+    for (k = 0; k < 3; k++) {
+        double clo = top->lo[k] + idx[k] * top->cell[k];
+        double chi = idx[k] + 1 == top->n[k] ? top->hi[k] : clo + top->cell[k];
+        L->lo[k] = blo[k] > clo ? blo[k] : clo;
+        L->hi[k] = bhi[k] < chi ? bhi[k] : chi;
+    }
+    choose_resolution(L, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
+}
+
+/* Sub-grids in the top cells holding more than GRID_DENSE primitives: their
+ * cells and references are appended to the top level's arrays. */
+static int build_subgrids(Grid *g, double margin)
+{
+    size_t ntop = g->ncells, c, total_cells = ntop;
+    uint64_t total_refs = g->nrefs;
+    uint32_t s, *start, *prims;
+    g->dense = mem_alloc((ntop / 64 + 1) * sizeof *g->dense);
+    if (g->dense == NULL) return -1;
+    memset(g->dense, 0, (ntop / 64 + 1) * sizeof *g->dense);
+    for (c = 0; c < ntop; c++) {
+        g->cell_sub[c] = -1;
+        if (g->cell_start[c + 1] - g->cell_start[c] > GRID_DENSE) {
+            g->nsub++;
+            g->dense[c >> 6] |= UINT64_C(1) << (c & 63);
+        }
+    }
+    if (g->nsub == 0) return 0;
+    g->sub = mem_alloc(g->nsub * sizeof *g->sub);
+    if (g->sub == NULL) return -1;
+    for (c = 0, s = 0; c < ntop; c++) {
+        const uint32_t *p, *end;
+        GridLevel *L;
+        if (g->cell_start[c + 1] - g->cell_start[c] <= GRID_DENSE) continue;
+        L = &g->sub[s];
+        sub_level(g, &g->top, c, margin, L);
+        L->first = (uint32_t)total_cells;
+        total_cells += level_cells(L);
+        if (total_cells >= UINT32_MAX) return -1;
+        for (p = g->cell_prims + g->cell_start[c], end = g->cell_prims + g->cell_start[c + 1]; p < end; p++)
+            total_refs += place(g, L, *p, margin, NULL, NULL, 0);
+        if (total_refs > UINT32_MAX) return -1;
+        g->cell_sub[c] = (int32_t)s++;
+    }
+    start = mem_realloc(g->cell_start, (total_cells + 1) * sizeof *start);
+    if (start == NULL) return -1;
+    g->cell_start = start;
+    prims = mem_realloc(g->cell_prims, (size_t)total_refs * sizeof *prims);
+    if (prims == NULL) return -1;
+    g->cell_prims = prims;
+    memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);  /* start[ntop]: top's end */
+    /* Each sub-grid as the top level: count its cells, turn the counts into
+     * ends (after the previous sub-grid's end), scatter its top cell's list
+     * backwards so that each cell stays ascending. */
+    for (c = 0; c < ntop; c++) {
+        const GridLevel *L;
+        const uint32_t *q, *p, *end;
+        size_t first, i, n;
+        uint32_t base;
+        if (g->cell_sub[c] < 0) continue;
+        L = &g->sub[g->cell_sub[c]];
+        first = L->first;
+        n = level_cells(L);
+        base = start[first];
+        start[first] = 0;
+        p = prims + start[c];
+        end = prims + start[c + 1];
+        for (q = p; q < end; q++) place(g, L, *q, margin, start, NULL, 0);
+        start[first] += base;
+        for (i = 1; i < n; i++) start[first + i] += start[first + i - 1];
+        start[first + n] = start[first + n - 1];     /* the next one's base */
+        for (q = end; q-- > p;) place(g, L, *q, margin, start, prims, 1);
+    }
+    g->ncells = total_cells;
+    g->nrefs = (size_t)total_refs;
+    return 0;
 }
 
 int grid_build(Grid *g, const Scene *sc, int brute)
@@ -461,60 +639,52 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     }
     if (g->nprim == 0) return 0;
     for (k = 0; k < 3; k++) {
-        g->lo[k] = INFINITY;
-        g->hi[k] = -INFINITY;
+        g->top.lo[k] = INFINITY;
+        g->top.hi[k] = -INFINITY;
     }
     for (p = 0; p < g->nprim; p++) {
         double lo[3], hi[3];
         prim_bounds(g, p, lo, hi);
         for (k = 0; k < 3; k++) {
-            if (lo[k] < g->lo[k]) g->lo[k] = lo[k];
-            if (hi[k] > g->hi[k]) g->hi[k] = hi[k];
+            if (lo[k] < g->top.lo[k]) g->top.lo[k] = lo[k];
+            if (hi[k] > g->top.hi[k]) g->top.hi[k] = hi[k];
         }
     }
     for (k = 0; k < 3; k++) {
-        double m = fabs(g->lo[k]) > fabs(g->hi[k]) ? fabs(g->lo[k]) : fabs(g->hi[k]);
+        double m = fabs(g->top.lo[k]) > fabs(g->top.hi[k]) ? fabs(g->top.lo[k]) : fabs(g->top.hi[k]);
         if (m > g->maxabs) g->maxabs = m;
     }
     /* pad, so that nothing lies on the outer walls */
     for (k = 0; k < 3; k++) {
         double pad = g->maxabs * (1.0 / 1048576.0) + 1e-300;
-        g->lo[k] -= pad;
-        g->hi[k] += pad;
+        g->top.lo[k] -= pad;
+        g->top.hi[k] += pad;
     }
     if (brute) return 0;
-    choose_resolution(g);
-    g->ncells = (size_t)g->n[0] * g->n[1] * g->n[2];
+    {
+        double target = GRID_LAMBDA * pow(g->nprim, GRID_TOPEXP);
+        choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
+    }
+    g->ncells = level_cells(&g->top);
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);
-    if (g->cell_start == NULL) goto nomem;
+    g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
+    if (g->cell_start == NULL || g->cell_sub == NULL) goto nomem;
     memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
     /* The margin keeps a primitive in every cell its float hit points can
      * fall in: hit points are off by ulps of the coordinates. */
     margin = g->maxabs * (1.0 / 262144.0);
     for (p = 0; p < g->nprim; p++) {
-        int c0[3], c1[3], x, y, z;
-        prim_cells(g, p, margin, c0, c1);
-        for (z = c0[2]; z <= c1[2]; z++)
-            for (y = c0[1]; y <= c1[1]; y++)
-                for (x = c0[0]; x <= c1[0]; x++)
-                    g->cell_start[((size_t)z * g->n[1] + y) * g->n[0] + x]++;
-        nrefs += (uint64_t)(c1[0] - c0[0] + 1) * (c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1);
+        nrefs += place(g, &g->top, p, margin, g->cell_start, NULL, 0);
         if (nrefs > UINT32_MAX) goto nomem;
     }
     g->nrefs = (size_t)nrefs;
-    /* cell_start[c] = end of cell c; the scatter below counts it down to
-     * the start, walking primitives backwards so each cell stays ascending */
+    /* cell_start[c] = end of cell c; the scatter counts it down to the
+     * start, walking primitives backwards so each cell stays ascending */
     for (c = 1; c <= g->ncells; c++) g->cell_start[c] += g->cell_start[c - 1];
     g->cell_prims = mem_alloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
     if (g->cell_prims == NULL) goto nomem;
-    for (p = g->nprim; p-- > 0;) {
-        int c0[3], c1[3], x, y, z;
-        prim_cells(g, p, margin, c0, c1);
-        for (z = c0[2]; z <= c1[2]; z++)
-            for (y = c0[1]; y <= c1[1]; y++)
-                for (x = c0[0]; x <= c1[0]; x++)
-                    g->cell_prims[--g->cell_start[((size_t)z * g->n[1] + y) * g->n[0] + x]] = p;
-    }
+    for (p = g->nprim; p-- > 0;) place(g, &g->top, p, margin, g->cell_start, g->cell_prims, 1);
+    if (build_subgrids(g, margin) != 0) goto nomem;
     return 0;
 nomem:
     grid_free(g);
@@ -525,6 +695,9 @@ nomem:
 void grid_free(Grid *g)
 {
     mem_free(g->sph);
+    mem_free(g->sub);
+    mem_free(g->cell_sub);
+    mem_free(g->dense);
     mem_free(g->cell_start);
     mem_free(g->cell_prims);
     memset(g, 0, sizeof *g);

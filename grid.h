@@ -29,18 +29,29 @@ typedef struct Hit {
     uint32_t prim;
 } Hit;
 
+/* One uniform grid: the top level over all primitives, or the sub-grid of
+ * a dense top cell. Its cells are cell_start[first .. first + n0*n1*n2]. */
+typedef struct GridLevel {
+    double   lo[3], hi[3];      /* box */
+    double   cell[3], inv_cell[3];
+    int      n[3];              /* cells per axis */
+    uint32_t first;
+} GridLevel;
+
 typedef struct Grid {
     const Scene *sc;
-    uint32_t  ntri, nprim;
-    double   *sph;              /* 4 per sphere: centre, radius squared */
-    int       brute;            /* no cells: every query tests everything */
-    double    lo[3], hi[3];     /* bounds of all primitives, padded */
-    double    cell[3], inv_cell[3];
-    int       n[3];             /* cells per axis */
-    double    maxabs;           /* largest |coordinate| of the bounds */
-    uint32_t *cell_start;       /* n[0]*n[1]*n[2] + 1 offsets into cell_prims */
-    uint32_t *cell_prims;       /* primitive numbers, ascending in each cell */
-    size_t    ncells, nrefs;
+    uint32_t   ntri, nprim;
+    double    *sph;             /* 4 per sphere: centre, radius squared */
+    int        brute;           /* no cells: every query tests everything */
+    double     maxabs;          /* largest |coordinate| of the bounds */
+    GridLevel  top;
+    GridLevel *sub;             /* sub-grids of the dense top cells */
+    uint32_t   nsub;
+    int32_t   *cell_sub;        /* per top cell: its sub-grid, or -1 */
+    uint64_t  *dense;           /* a bit per top cell: it has a sub-grid */
+    uint32_t  *cell_start;      /* top cells, then each sub-grid's; + 1 */
+    uint32_t  *cell_prims;      /* primitive numbers, ascending in each cell */
+    size_t     ncells, nrefs;   /* all levels */
 } Grid;
 
 /* Build the grid over SC, which must outlive it and not change. BRUTE makes

@@ -333,6 +333,15 @@ static int run_scene(const char *path, const Options *opt)
     mem_free(rgb);
     grid_free(&g);
     scene_free(&sc);
+#ifdef GRID_COUNT
+    {
+        extern unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2];
+        int k;
+        for (k = 0; k < 2; k++)
+            fprintf(stderr, "%s: queries %llu cells/q %.2f tests/q %.2f\n", k ? "any" : "nearest",
+                    cnt_queries[k], (double)cnt_cells[k] / cnt_queries[k], (double)cnt_tests[k] / cnt_queries[k]);
+    }
+#endif
     return status;
 }
 
@@ -349,5 +358,14 @@ int main(int argc, char **argv)
         int s = run_scene(argv[i], &opt);
         if (s > status) status = s;
     }
+#ifdef GRID_COUNT
+    {
+        extern unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2];
+        int k;
+        for (k = 0; k < 2; k++)
+            fprintf(stderr, "%s: queries %llu cells/q %.2f tests/q %.2f\n", k ? "any" : "nearest",
+                    cnt_queries[k], (double)cnt_cells[k] / cnt_queries[k], (double)cnt_tests[k] / cnt_queries[k]);
+    }
+#endif
     return status;
 }
