@@ -201,17 +201,26 @@ static inline int use_double(const Grid *g, const Ray *r)
 }
 
 #ifdef GRID_COUNT
-unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2];
-#define COUNT(k, n) (cnt_cells[k]++, cnt_tests[k] += (n))
+unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2], cnt_steps[2], cnt_walks[2];
+#define COUNT(k, n) (cnt_cells[k]++)
+#define COUNT_TEST(k) (cnt_tests[k]++)
+#define COUNT_STEP(k) (cnt_steps[k]++)
+#define COUNT_WALK(k) (cnt_walks[k]++)
 #else
 #define COUNT(k, n) ((void)0)
+#define COUNT_TEST(k) ((void)0)
+#define COUNT_STEP(k) ((void)0)
+#define COUNT_WALK(k) ((void)0)
 #endif
 
 /* ------------------------------------------------------------------ */
 /* walks                                                               */
 
 /* One query: its range, and for a nearest query the best hit so far. */
+#define MAILBOX 16              /* recently tested primitives, per query */
+
 typedef struct Query {
+    uint32_t mailbox[MAILBOX];  /* a primitive tested once need not be again */
     double tmin, tmax;
     double slack;           /* how far float hit distances may be off */
     int    wide;            /* double-precision triangle tests */
@@ -226,14 +235,21 @@ static inline int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
     const uint32_t *p = g->cell_prims + g->cell_start[cell];
     const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
     double t;
-    COUNT(q->any, end - p);
+    COUNT(q->any, 0);
     if (q->any) {
-        for (; p < end; p++)
+        for (; p < end; p++) {
+            if (q->mailbox[*p % MAILBOX] == *p) continue;
+            q->mailbox[*p % MAILBOX] = *p;
+            COUNT_TEST(1);
             if (test_prim(g, r, *p, q->tmin, q->tmax, 0, q->wide, &t)) return 1;
+        }
         return 0;
     }
     for (; p < end; p++) {
-        if (q->found && *p == q->best.prim) continue;
+        /* a hit of a primitive tested before has been weighed already */
+        if (q->mailbox[*p % MAILBOX] == *p) continue;
+        q->mailbox[*p % MAILBOX] = *p;
+        COUNT_TEST(0);
         /* a tie at best.t can still win: test up to and including it */
         if (test_prim(g, r, *p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t) &&
             (!q->found || t < q->best.t || precedes(g, *p, q->best.prim))) {
@@ -303,6 +319,7 @@ static int walk(const Grid *g, const GridLevel *L, const Ray *r, double ta, doub
         }
     }
     if (!(t0 <= t1)) return 0;                 /* also a NaN direction */
+    COUNT_WALK(q->any);
     axis_start(L, r, 0, o[0], d[0], t0, 1, &x);
     axis_start(L, r, 1, o[1], d[1], t0, L->n[0], &y);
     axis_start(L, r, 2, o[2], d[2], t0, (long)L->n[0] * L->n[1], &z);
@@ -313,6 +330,7 @@ static int walk(const Grid *g, const GridLevel *L, const Ray *r, double ta, doub
             int32_t s;
             double texit;
             int axis;
+            COUNT_STEP(q->any);
             if (tx < ty) {
                 if (tx < tz) { texit = tx; axis = 0; } else { texit = tz; axis = 2; }
             } else {
@@ -367,6 +385,7 @@ static int query(const Grid *g, const Ray *r, Query *q)
         return q->found;
     }
     if (g->ncells == 0) return 0;
+    memset(q->mailbox, 0xff, sizeof q->mailbox);
     /* Float hit distances are off by a few ulps of the coordinates
      * involved: walks reach this far beyond their range. */
     q->slack = (v3_maxabs(r->o) + g->maxabs) * (1.0 / 262144.0);   /* 2^-18 */

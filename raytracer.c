@@ -278,8 +278,9 @@ static int run_scene(const char *path, const Options *opt)
     }
     t2 = now();
     if (opt->stats)
-        fprintf(stderr, "stats: %s: parse=%.3fs build=%.3fs primitives=%lu\n", path,
-                t1 - t0, t2 - t1, (unsigned long)sc.nsph + sc.ntri);
+        fprintf(stderr, "stats: %s: parse=%.3fs build=%.3fs primitives=%lu cells=%lu refs=%lu subgrids=%lu\n",
+                path, t1 - t0, t2 - t1, (unsigned long)sc.nsph + sc.ntri, (unsigned long)g.ncells,
+                (unsigned long)g.nrefs, (unsigned long)g.nsub);
     if (sc.ncam > 0) {
         rgb = mem_alloc((size_t)sc.width * (size_t)sc.height * 3);
         if (rgb == NULL) {
@@ -333,15 +334,7 @@ static int run_scene(const char *path, const Options *opt)
     mem_free(rgb);
     grid_free(&g);
     scene_free(&sc);
-#ifdef GRID_COUNT
-    {
-        extern unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2];
-        int k;
-        for (k = 0; k < 2; k++)
-            fprintf(stderr, "%s: queries %llu cells/q %.2f tests/q %.2f\n", k ? "any" : "nearest",
-                    cnt_queries[k], (double)cnt_cells[k] / cnt_queries[k], (double)cnt_tests[k] / cnt_queries[k]);
-    }
-#endif
+
     return status;
 }
 
@@ -360,11 +353,16 @@ int main(int argc, char **argv)
     }
 #ifdef GRID_COUNT
     {
-        extern unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2];
+        extern unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2], cnt_steps[2], cnt_walks[2];
         int k;
-        for (k = 0; k < 2; k++)
-            fprintf(stderr, "%s: queries %llu cells/q %.2f tests/q %.2f\n", k ? "any" : "nearest",
-                    cnt_queries[k], (double)cnt_cells[k] / cnt_queries[k], (double)cnt_tests[k] / cnt_queries[k]);
+        double cost = 0;
+        for (k = 0; k < 2; k++) {
+            fprintf(stderr, "%s: queries %llu steps/q %.2f walks/q %.2f visits/q %.2f tests/q %.2f\n", k ? "any" : "nearest",
+                    cnt_queries[k], (double)cnt_steps[k] / cnt_queries[k], (double)cnt_walks[k] / cnt_queries[k],
+                    (double)cnt_cells[k] / cnt_queries[k], (double)cnt_tests[k] / cnt_queries[k]);
+            cost += 10.0 * cnt_steps[k] + 60.0 * cnt_walks[k] + 35.0 * cnt_tests[k] + 60.0 * cnt_queries[k];
+        }
+        fprintf(stderr, "cost %.3f Gcycles\n", cost * 1e-9);
     }
 #endif
     return status;

@@ -195,7 +195,7 @@ check "-- ends the options" [ $rc -eq 0 ]
 
 # --stats: its two line formats, printed even with -q; progress only on a tty
 "$RT" -q --stats -o "$D" "$S1" 2>"$TMP/stderr"
-check "--stats scene line" grep -Eq "^stats: $S1: parse=[0-9]+\.[0-9]{3}s build=[0-9]+\.[0-9]{3}s primitives=1\$" "$TMP/stderr"
+check "--stats scene line" grep -Eq "^stats: $S1: parse=[0-9]+\.[0-9]{3}s build=[0-9]+\.[0-9]{3}s primitives=1( [a-z]+=[0-9]+)*$" "$TMP/stderr"
 check "--stats camera line" grep -Eq "^stats: $S1 camera 0: 128x128 rays=[0-9]+ render=[0-9]+\.[0-9]{3}s [0-9]+\.[0-9]{2} Mrays/s" "$TMP/stderr"
 "$RT" -o "$D" "$S1" 2>"$TMP/stderr"
 check "no progress when stderr is not a terminal" [ ! -s "$TMP/stderr" ]
