@@ -10,14 +10,18 @@
 
 #include "mem.h"
 
-#include <stdio.h>
-static double envd(const char *n, double d) { const char *v = getenv(n); return v ? atof(v) : d; }
-#define GRID_LAMBDA     envd("GL", 1.0)
-#define GRID_TOPEXP     envd("GE", 1.0)
+/* The top level has GRID_LAMBDA * N^GRID_TOPEXP cells for N primitives, and
+ * each top cell holding more than GRID_DENSE primitives a sub-grid of
+ * GRID_LAMBDA_SUB cells per primitive: for surfaces made of small triangles
+ * about N^0.6 top cells with one level of nesting is optimal (Ize, Shirley
+ * and Parker, "Grid Creation Strategies for Efficient Ray Tracing", 2007);
+ * the constants were found by measuring the bench scenes. */
+#define GRID_LAMBDA     8.0
+#define GRID_TOPEXP     0.6
 #define GRID_MAX_AXIS   4096
 #define GRID_MAX_CELLS  (1u << 26)
-#define GRID_DENSE      ((uint32_t)envd("GD", 16))
-#define GRID_LAMBDA_SUB envd("GS", 2.0)
+#define GRID_DENSE      4
+#define GRID_LAMBDA_SUB 4.0
 #define GRID_SUB_MAX_AXIS 128
 /* Single-precision triangle tests are used while every coordinate and the
  * ray origin stay within [2^-40, 2^40] in magnitude: beyond, products of
