@@ -31,16 +31,23 @@ typedef struct Options {
     int         quiet, stats, brute;
 } Options;
 
-/* one camera's rendering, shared by its workers */
-typedef struct Job {
+/* The worker threads, started once and given one camera after another. */
+typedef struct Pool {
+    pthread_mutex_t lock;
+    pthread_cond_t  wake, idle;
+    pthread_t       tid[MAX_THREADS];
+    int             nthreads;
+    /* the current camera, under lock */
     const Scene    *sc;
     const Grid     *g;
     const View     *view;
     unsigned char  *rgb;
-    pthread_mutex_t lock;
-    int             next_row, rows_done;    /* under lock */
-    uint64_t        rays;                   /* under lock */
-} Job;
+    int             next_row, rows_done;
+    int             busy;                   /* workers not done with it */
+    unsigned long   job;                    /* counts the cameras given */
+    uint64_t        rays;
+    int             quit;
+} Pool;
 
 static double now(void)
 {
@@ -190,26 +197,69 @@ static char *output_path(const char *scene, const char *dir, int32_t index)
     return out;
 }
 
+/* Rows are taken one at a time under the lock (§8), so the threads stay
+ * busy however uneven the rows; each row is a pure function of the scene,
+ * so the image does not depend on which thread renders it. */
 static void *worker(void *arg)
 {
-    Job *job = arg;
-    const int w = job->view->width, h = job->view->height;
-    uint64_t rays = 0;
-    int finished = 0;                       /* a row of ours is done */
+    Pool *pl = arg;
+    unsigned long seen = 0;
+    pthread_mutex_lock(&pl->lock);
     for (;;) {
-        int y;
-        pthread_mutex_lock(&job->lock);
-        job->rows_done += finished;
-        y = job->next_row < h ? job->next_row++ : h;
-        pthread_mutex_unlock(&job->lock);
-        if (y >= h) break;
-        finished = 1;
-        trace_rows(job->sc, job->g, job->view, y, y + 1, job->rgb + (size_t)y * w * 3, &rays);
+        uint64_t rays = 0;
+        while (!pl->quit && pl->job == seen) pthread_cond_wait(&pl->wake, &pl->lock);
+        if (pl->quit) break;
+        seen = pl->job;
+        while (pl->next_row < pl->view->height) {
+            int y = pl->next_row++;
+            pthread_mutex_unlock(&pl->lock);
+            trace_rows(pl->sc, pl->g, pl->view, y, y + 1,
+                       pl->rgb + (size_t)y * pl->view->width * 3, &rays);
+            pthread_mutex_lock(&pl->lock);
+            pl->rows_done++;
+        }
+        pl->rays += rays;
+        if (--pl->busy == 0) pthread_cond_signal(&pl->idle);
     }
-    pthread_mutex_lock(&job->lock);
-    job->rays += rays;
-    pthread_mutex_unlock(&job->lock);
+    pthread_mutex_unlock(&pl->lock);
     return NULL;
+}
+
+/* Start up to N workers; 0, or -1 with errno when none could be. */
+static int pool_start(Pool *pl, int n)
+{
+    pthread_attr_t attr;
+    int k, err = 0;
+    memset(pl, 0, sizeof *pl);
+    if (pthread_mutex_init(&pl->lock, NULL) != 0) return -1;
+    if (pthread_cond_init(&pl->wake, NULL) != 0 || pthread_cond_init(&pl->idle, NULL) != 0 ||
+        pthread_attr_init(&attr) != 0)
+        return -1;
+    pthread_attr_setstacksize(&attr, WORKER_STACK);
+    for (k = 0; k < n; k++) {
+        err = pthread_create(&pl->tid[k], &attr, worker, pl);
+        if (err != 0) break;                /* fewer threads will do */
+        pl->nthreads++;
+    }
+    pthread_attr_destroy(&attr);
+    if (pl->nthreads == 0) {
+        errno = err;
+        return -1;
+    }
+    return 0;
+}
+
+static void pool_stop(Pool *pl)
+{
+    int k;
+    pthread_mutex_lock(&pl->lock);
+    pl->quit = 1;
+    pthread_cond_broadcast(&pl->wake);
+    pthread_mutex_unlock(&pl->lock);
+    for (k = 0; k < pl->nthreads; k++) pthread_join(pl->tid[k], NULL);
+    pthread_cond_destroy(&pl->wake);
+    pthread_cond_destroy(&pl->idle);
+    pthread_mutex_destroy(&pl->lock);
 }
 
 static void show_progress(const char *path, int32_t index, int done, int total)
@@ -219,51 +269,45 @@ static void show_progress(const char *path, int32_t index, int done, int total)
     fflush(stderr);
 }
 
-/* Render VIEW with NTHREADS workers (rows taken one at a time); 0, or -1
- * with errno when no thread could be started. */
-static int render(Job *job, int nthreads, int progress, const char *path)
+/* Render VIEW into RGB with the pool; returns the rays traced. */
+static uint64_t render(Pool *pl, const Scene *sc, const Grid *g, const View *view,
+                       unsigned char *rgb, int progress, const char *path)
 {
-    pthread_t tid[MAX_THREADS];
-    pthread_attr_t attr;
-    int k, started = 0, err = 0;
-    job->next_row = 0;
-    job->rows_done = 0;
-    job->rays = 0;
-    if (pthread_attr_init(&attr) != 0) return -1;
-    pthread_attr_setstacksize(&attr, WORKER_STACK);
-    for (k = 0; k < nthreads; k++) {
-        err = pthread_create(&tid[k], &attr, worker, job);
-        if (err != 0) break;
-        started++;
-    }
-    pthread_attr_destroy(&attr);
-    if (started == 0) {
-        errno = err;
-        return -1;
-    }
-    if (progress) {
-        const struct timespec tick = {0, 100000000L};
-        for (;;) {
-            int done;
-            pthread_mutex_lock(&job->lock);
-            done = job->rows_done;
-            pthread_mutex_unlock(&job->lock);
-            show_progress(path, job->view->cam->index, done, job->view->height);
-            if (done >= job->view->height) break;
+    const struct timespec tick = {0, 100000000L};
+    uint64_t rays;
+    pthread_mutex_lock(&pl->lock);
+    pl->sc = sc;
+    pl->g = g;
+    pl->view = view;
+    pl->rgb = rgb;
+    pl->next_row = 0;
+    pl->rows_done = 0;
+    pl->rays = 0;
+    pl->busy = pl->nthreads;
+    pl->job++;
+    pthread_cond_broadcast(&pl->wake);
+    while (pl->busy > 0) {
+        if (progress) {
+            int done = pl->rows_done;
+            pthread_mutex_unlock(&pl->lock);
+            show_progress(path, view->cam->index, done, view->height);
             nanosleep(&tick, NULL);
+            pthread_mutex_lock(&pl->lock);
+        } else {
+            pthread_cond_wait(&pl->idle, &pl->lock);
         }
     }
-    for (k = 0; k < started; k++) pthread_join(tid[k], NULL);
+    rays = pl->rays;
+    pthread_mutex_unlock(&pl->lock);
     if (progress) fprintf(stderr, "\r\033[K");
-    return 0;
+    return rays;
 }
 
 /* One scene file: read, build, render each camera; the exit status. */
-static int run_scene(const char *path, const Options *opt)
+static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool_up)
 {
     Scene sc;
     Grid g;
-    Job job;
     double t0 = now(), t1, t2;
     unsigned char *rgb = NULL;
     uint32_t c;
@@ -289,35 +333,36 @@ static int run_scene(const char *path, const Options *opt)
             status = EXIT_FAIL;
         }
     }
-    memset(&job, 0, sizeof job);
-    pthread_mutex_init(&job.lock, NULL);
+    if (sc.ncam > 0 && rgb != NULL && !*pool_up) {
+        if (pool_start(pool, opt->threads) != 0) {
+            fprintf(stderr, "%s: error: cannot start threads: %s\n", path, strerror(errno));
+            status = EXIT_FAIL;
+            mem_free(rgb);
+            rgb = NULL;
+        } else {
+            *pool_up = 1;
+        }
+    }
     for (c = 0; c < sc.ncam && rgb != NULL; c++) {
         View view;
         char *out = output_path(path, opt->outdir, sc.cam[c].index);
         double r0, r1;
+        uint64_t rays;
         if (out == NULL) {
             fprintf(stderr, "%s: error: out of memory\n", path);
             status = EXIT_FAIL;
             break;
         }
-        if (ppm_check_dir(out) != 0) {      /* fail before the work, not after */
+        /* fail before the work, not after: the directory is the same for all */
+        if (c == 0 && ppm_check_dir(out) != 0) {
             fprintf(stderr, "%s: error: cannot write %s: %s\n", path, out, strerror(errno));
-            status = EXIT_FAIL;
-            free(out);
-            continue;
-        }
-        view_init(&view, &sc, &sc.cam[c]);
-        job.sc = &sc;
-        job.g = &g;
-        job.view = &view;
-        job.rgb = rgb;
-        r0 = now();
-        if (render(&job, opt->threads, progress, path) != 0) {
-            fprintf(stderr, "%s: error: cannot start threads: %s\n", path, strerror(errno));
             status = EXIT_FAIL;
             free(out);
             break;
         }
+        view_init(&view, &sc, &sc.cam[c]);
+        r0 = now();
+        rays = render(pool, &sc, &g, &view, rgb, progress, path);
         r1 = now();
         if (ppm_write(out, sc.width, sc.height, rgb) != 0) {
             fprintf(stderr, "%s: error: cannot write %s: %s\n", path, out, strerror(errno));
@@ -326,11 +371,9 @@ static int run_scene(const char *path, const Options *opt)
         if (opt->stats)
             fprintf(stderr, "stats: %s camera %ld: %ldx%ld rays=%llu render=%.3fs %.2f Mrays/s\n",
                     path, (long)sc.cam[c].index, (long)sc.width, (long)sc.height,
-                    (unsigned long long)job.rays, r1 - r0,
-                    r1 > r0 ? job.rays / (r1 - r0) * 1e-6 : 0.0);
+                    (unsigned long long)rays, r1 - r0, r1 > r0 ? rays / (r1 - r0) * 1e-6 : 0.0);
         free(out);
     }
-    pthread_mutex_destroy(&job.lock);
     mem_free(rgb);
     grid_free(&g);
     scene_free(&sc);
@@ -341,16 +384,18 @@ static int run_scene(const char *path, const Options *opt)
 int main(int argc, char **argv)
 {
     Options opt;
-    int first = parse_options(argc, argv, &opt), i, status = EXIT_OK;
+    Pool pool;
+    int first = parse_options(argc, argv, &opt), i, status = EXIT_OK, pool_up = 0;
     if (first < 0) return -1 - first;
 
     if (first >= argc) return usage_error("no scene file given%s", "");
     /* §2: a file size limit is a write error (EFBIG), not a signal */
     signal(SIGXFSZ, SIG_IGN);
     for (i = first; i < argc; i++) {
-        int s = run_scene(argv[i], &opt);
+        int s = run_scene(argv[i], &opt, &pool, &pool_up);
         if (s > status) status = s;
     }
+    if (pool_up) pool_stop(&pool);
 #ifdef GRID_COUNT
     {
         extern unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2], cnt_steps[2], cnt_walks[2];
