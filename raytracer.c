@@ -19,9 +19,10 @@
 
 #define RAYTRACER_VERSION "1.0"
 #define MAX_THREADS 1024
-/* Worker stacks hold the §7 recursion, at most TRACE_MAX_NESTING levels of
- * trace_ray and shade frames (a few hundred bytes each). */
-#define WORKER_STACK ((size_t)64 << 20)
+/* Worker stacks hold the §7 recursion: at most TRACE_MAX_NESTING levels of
+ * trace_ray and shade, under 800 bytes a level with gcc -O2 (-fstack-usage),
+ * so 16 MB at the deepest; twice that for other compilers and flags. */
+#define WORKER_STACK ((size_t)32 << 20)
 
 enum { EXIT_OK = 0, EXIT_FAIL = 1, EXIT_USAGE = 2 };
 

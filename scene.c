@@ -888,15 +888,14 @@ static int check_scene(Lexer *lx, Builder *b)
     Scene *sc = b->sc;
     Issues *is;
     IndexLine *il;
-    Material *sorted;
     uint32_t i, n;
     int k;
     is = calloc(1, sizeof *is);
     n = sc->nmat > sc->ncam ? sc->nmat : sc->ncam;
-    il = malloc((n ? n : 1) * sizeof *il);
-    sorted = mem_alloc((sc->nmat ? sc->nmat : 1) * sizeof *sorted);
-    if (is == NULL || il == NULL || sorted == NULL) {
-        free(is); free(il); mem_free(sorted);
+    il = mem_alloc((n ? n : 1) * sizeof *il);
+    if (is == NULL || il == NULL) {
+        free(is);
+        mem_free(il);
         return out_of_memory(lx);
     }
     if (b->ng == 0) error_at(lx, 0, "no G entry (image size, depth, background, ambient)");
@@ -905,16 +904,24 @@ static int check_scene(Lexer *lx, Builder *b)
                   b->g_lines[0]);
     check_duplicates(sc, b, is, 1, il);
     check_duplicates(sc, b, is, 0, il);
-    /* the materials in index order: slots for S and T */
-    for (i = 0; i < sc->nmat; i++) sorted[i] = sc->mat[il[i].slot];
-    mem_free(sc->mat);
-    sc->mat = sorted;
+    /* the materials in index order, permuted in place (a million of them
+     * take 150 MB): slot i takes the material il[i].slot, cycle by cycle */
+    for (i = 0; i < sc->nmat; i++) {
+        uint32_t j = i;
+        Material first = sc->mat[i];
+        while (il[j].slot != UINT32_MAX) {
+            uint32_t from = il[j].slot;
+            il[j].slot = UINT32_MAX;
+            sc->mat[j] = from == i ? first : sc->mat[from];
+            j = from;
+        }
+    }
     resolve_materials(lx, sc, is);
     qsort(is->item, (size_t)is->n, sizeof is->item[0], cmp_issue);
     for (k = 0; k < is->n && lx->nerrors <= SCENE_MAX_ERRORS; k++)
         error_at(lx, is->item[k].line, "%s", is->item[k].msg);
     free(is);
-    free(il);
+    mem_free(il);
     if (lx->nerrors > 0) return -1;
     if (b->ndropped > 0) compact_triangles(sc);
     if (sc->ncam == 0) warning_at(lx, 0, "no camera (C entry): nothing to render");

@@ -15,6 +15,15 @@
 /* a shadow ray stops just short of its light */
 #define SHADOW_END (1.0 - 1.0 / 8388608.0)
 
+/* §7 recursion: each level of trace_ray and shade sits on the worker's stack,
+ * up to TRACE_MAX_NESTING of them; what they call and leave (the direct
+ * light, with its shadow ray) is kept out of their frames. */
+#if defined(__GNUC__)
+#define NOINLINE __attribute__((noinline))
+#else
+#define NOINLINE
+#endif
+
 typedef struct Tracer {
     const Scene *sc;
     const Grid  *g;
@@ -51,7 +60,7 @@ Vec3 view_ray(const View *view, int i, int j)
     return v3_norm(d);
 }
 
-static void surface_at(const Tracer *tr, const Ray *ray, const Hit *h, Surface *s)
+static NOINLINE void surface_at(const Tracer *tr, const Ray *ray, const Hit *h, Surface *s)
 {
     const Scene *sc = tr->sc;
     if (h->prim < sc->ntri) {
@@ -113,7 +122,7 @@ static Vec3 trace_ray(Tracer *tr, Vec3 o, Vec3 d, int k, int level)
 }
 
 /* the direct light of every point light at S, seen along D: §7's sum */
-static Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 d, Vec3 nf)
+static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 d, Vec3 nf)
 {
     const Scene *sc = tr->sc;
     Vec3 L = v3(0, 0, 0), po = v3_madd(s->p, nf, s->eps), view = v3_scale(d, -1);

@@ -74,12 +74,12 @@ done
 for s in $SCENES; do
     stem=$(basename "$s" .txt)
     ok=1
-    for j in 1 2 7; do
+    for j in 1 2 7 8 64; do
         D=$(fresh j$j)
         "$RT" -q -j$j -o "$D" "$s" || ok=0
         for f in "$REF"/"$stem"_*.ppm; do cmp -s "$f" "$D/$(basename "$f")" || ok=0; done
     done
-    check "threads -j1 -j2 -j7 same bytes: $stem" [ $ok = 1 ]
+    check "threads -j1 -j2 -j7 -j8 -j64 same bytes: $stem" [ $ok = 1 ]
     D=$(fresh brute)
     ok=1
     "$RT" -q --brute-force -o "$D" "$s" || ok=0
@@ -316,6 +316,96 @@ check "rays= nesting cap: 16 * 20001 (s07)" \
     [ "$("$RT" -q --stats -o "$R" "$T/scenes/s07_nesting_cap.txt" 2>&1 | sed -n 's/.* rays=\([0-9]*\) .*/\1/p')" = 320016 ]
 check "primitives= counts kept S and T (zero-area dropped)" \
     [ "$("$RT" -q --stats -o "$R" "$T/invalid/warn_zero_area.txt" 2>&1 | sed -n 's/.*primitives=\([0-9]*\).*/\1/p')" = 2 ]
+
+# ------------------------------------------------- faults and limits (§2, §4)
+# Whatever goes wrong: a clear message, exit 1, no partial or temporary file,
+# and the other scenes of the same call still rendered.
+F=$(fresh faults)
+GOOD=$T/scenes/p25_no_final_newline.txt
+# run_fault NAME EXPECTED-EXIT SCENE...: into a fresh directory, with GOOD last
+run_fault() {
+    name=$1 want=$2
+    shift 2
+    O=$(fresh fault-out)
+    "$RT" -o "$O" "$@" "$GOOD" >"$TMP/stdout" 2>"$TMP/stderr"
+    rc=$?
+    check "$name: exit $want, a message, the good scene still written, nothing else" \
+        [ $rc -eq "$want" -a -s "$TMP/stderr" -a ! -s "$TMP/stdout" \
+          -a "$(ls -A "$O")" = p25_no_final_newline_0.ppm ]
+}
+run_fault "scene path is a directory" 1 "$T/scenes"
+run_fault "scene path does not exist" 1 "$TMP/no-such-scene.txt"
+if [ "$(id -u)" = 0 ]; then
+    run_fault "scene file unreadable (/proc/self/mem: EIO)" 1 /proc/self/mem
+else
+    cp "$S1" "$F/unreadable.txt" && chmod 000 "$F/unreadable.txt"
+    run_fault "scene file unreadable (mode 000)" 1 "$F/unreadable.txt"
+fi
+run_fault "scene file truncated in a vector" 1 "$T/invalid/truncated_last_line.txt"
+{ head -n 5 "$S1"; printf 'S (0 0 -5) 1 0'; awk 'BEGIN { for (i = 0; i < 100000; i++) printf " 1.0000"; print "" }'; } >"$F/long_line.txt"
+run_fault "a 1 MB line: an error on its line" 1 "$F/long_line.txt"
+check "a 1 MB line: the message names line 6" grep -q "long_line.txt:6: error: S: unexpected extra field" "$TMP/stderr"
+{ cat "$S1"; printf '#'; awk 'BEGIN { for (i = 0; i < 100000; i++) printf "0123456789"; print "" }'; } >"$F/long_comment.txt"
+O=$(fresh fault-out)
+"$RT" -o "$O" "$F/long_comment.txt"
+check "a 1 MB comment line is read like any other" cmp -s "$O/long_comment_0.ppm" "$REF/p01_single_sphere_0.ppm"
+yes 'this is not a scene line' | head -n 10000000 >"$F/garbage.txt"
+run_fault "10 million lines of garbage" 1 "$F/garbage.txt"
+check "10 million lines of garbage: 20 errors, then too many errors" \
+    [ "$(grep -c ': error: unknown entry type' "$TMP/stderr")" -eq 20 ]
+O=$(fresh fault-out)
+chmod 555 "$O"
+if [ "$(id -u)" = 0 ]; then ro=/proc; else ro=$O; fi
+"$RT" -o "$ro" "$S1" 2>"$TMP/stderr"
+rc=$?
+check "output directory not writable ($ro): exit 1, the path named" \
+    [ $rc -eq 1 -a "$(grep -c "$ro" "$TMP/stderr")" -ge 1 ]
+chmod 755 "$O"
+
+# limits: no recursion depth or scene size brings the program down
+{ sed 's/^G 96 96 0 /G 96 96 1000000000 /' "$GOOD"; } >"$F/deep_dull.txt"
+r1=$("$RT" -q --stats -o "$F" "$GOOD" 2>&1 | sed -n 's/.* rays=\([0-9]*\) .*/\1/p')
+r2=$("$RT" -q --stats -o "$F" "$F/deep_dull.txt" 2>&1 | sed -n 's/.* rays=\([0-9]*\) .*/\1/p')
+check "maxRayDepth 10^9 without mirrors traces what depth 0 does ($r1 rays)" [ -n "$r1" -a "$r1" = "$r2" ]
+cmp -s "$F/deep_dull_0.ppm" "$REF/p25_no_final_newline_0.ppm"
+check "maxRayDepth 10^9 without mirrors: the same image" [ $? -eq 0 ]
+awk 'BEGIN { print "G 4 4 0 (0 0 0) (100 100 100)"; print "C 0 (0 0 0) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100"
+             for (i = 0; i < 1000000; i++) printf "M %d (0.%06d 0.5 0.5) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n", i, i
+             print "S (0 0 -5) 100 999999" }' >"$F/materials.txt"
+"$RT" -o "$F" "$F/materials.txt" 2>"$TMP/stderr"
+rc=$?
+solid_ppm 4 4 100 50 50 >"$F/want.ppm"
+check "a million materials: the last one used" [ $rc -eq 0 ] && cmp -s "$F/materials_0.ppm" "$F/want.ppm"
+awk 'BEGIN { print "G 1 1 0 (7 7 7) (0 0 0)"
+             for (i = 0; i < 20000; i++) printf "C %d (0 0 0) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n", i }' >"$F/cameras.txt"
+O=$(fresh cams)
+"$RT" -o "$O" "$F/cameras.txt"
+rc=$?
+check "20000 cameras: 20000 images" [ $rc -eq 0 -a "$(ls "$O" | wc -l)" -eq 20000 ]
+rm -rf "$O"
+if [ -z "$SKIP_ULIMIT_V" ]; then
+    O=$(fresh fault-out)
+    printf 'G 16384 16384 0 (0 0 0) (0 0 0)\nC 0 (0 0 0) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 10\n' >"$F/big_image.txt"
+    (ulimit -v 300000 && "$RT" -o "$O" "$F/big_image.txt" "$GOOD" >"$TMP/stdout" 2>"$TMP/stderr")
+    rc=$?
+    check "image allocation fails (ulimit -v): exit 1, 'memory', the good scene written" \
+        [ $rc -eq 1 -a "$(grep -c memory "$TMP/stderr")" -ge 1 -a "$(ls "$O")" = p25_no_final_newline_0.ppm ]
+    (ulimit -v 400000 && "$RT" -o "$O" "$F/materials.txt" 2>"$TMP/stderr")
+    rc=$?
+    check "a million materials (a 70 MB file) in bounded memory (ulimit -v 400 MB)" [ $rc -eq 0 ]
+    (ulimit -v 60000 && "$RT" -o "$O" "$F/materials.txt" 2>"$TMP/stderr")
+    rc=$?
+    check "scene allocation fails (ulimit -v 60 MB): exit 1, 'memory'" \
+        [ $rc -eq 1 -a "$(grep -c memory "$TMP/stderr")" -ge 1 ]
+    (ulimit -v 300000 && "$RT" -o "$O" "$F/garbage.txt" 2>"$TMP/stderr")
+    rc=$?
+    check "10 million lines of garbage in bounded memory (ulimit -v 300 MB)" [ $rc -eq 1 ]
+    O=$(fresh fault-out)
+    (ulimit -v 400000 && "$RT" -j 64 -o "$O" "$S1" 2>"$TMP/stderr")
+    rc=$?
+    check "-j 64 with too little memory for 64 thread stacks: fewer threads, same bytes" \
+        [ $rc -eq 0 ] && cmp -s "$O/p01_single_sphere_0.ppm" "$REF/p01_single_sphere_0.ppm"
+fi
 
 echo "$npass passed, $nfail failed"
 [ $nfail -eq 0 ]
