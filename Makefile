@@ -1,7 +1,7 @@
 # raytracer - see README.md. Pure C99 and POSIX threads.
 CC      ?= cc
 CFLAGS  ?= -O2
-CFLAGS  += -std=c99 -pedantic -Wall -Wextra
+override CFLAGS += -std=c99 -pedantic -Wall -Wextra
 LDLIBS   = -lm -lpthread
 OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o
 LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o
@@ -29,9 +29,36 @@ tests/ppmdiff: tests/ppmdiff.c
 test: raytracer $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer
 
+# The whole test loop again under the sanitizers, each in a build directory of
+# its own (build/asan, build/tsan) so the normal build is left alone. UBSan
+# stops at the first report; ulimit -v cases are skipped, since ASan and TSan
+# reserve more address space than they allow.
+SAN_FLAGS_asan = -fsanitize=address,undefined -fno-sanitize-recover=all
+SAN_FLAGS_tsan = -fsanitize=thread
+SAN_SOURCES    = *.c *.h Makefile bench tests
+
+sanitize: build/asan
+tsan: build/tsan
+build/asan build/tsan: FORCE
+	rm -rf $@ && mkdir -p $@ && cp -R $(SAN_SOURCES) $@/
+	$(MAKE) -C $@ clean
+	SKIP_ULIMIT_V=1 $(MAKE) -C $@ test CFLAGS='-O1 -g -fno-omit-frame-pointer $(SAN_FLAGS_$(@F))' \
+		LDFLAGS='$(SAN_FLAGS_$(@F))'
+
+# valgrind's memcheck on a small scene: no leak, no error
+valgrind: raytracer
+	valgrind --leak-check=full --show-leak-kinds=all --errors-for-leak-kinds=all \
+		--error-exitcode=99 -q ./raytracer -o /tmp tests/scenes/p09_glass_sphere.txt \
+		tests/invalid/duplicate_m.txt tests/invalid/nul_byte.txt; test $$? -eq 1
+	valgrind --leak-check=full --show-leak-kinds=all --errors-for-leak-kinds=all \
+		--error-exitcode=99 -q ./raytracer -j2 -o /tmp tests/scenes/p16_multi_cam.txt
+
+FORCE:
+
 include bench/Makefile.inc
 
 clean:
 	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss
+	rm -rf build
 
-.PHONY: all test clean
+.PHONY: all test clean sanitize tsan valgrind FORCE

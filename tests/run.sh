@@ -199,6 +199,13 @@ check "--stats scene line" grep -Eq "^stats: $S1: parse=[0-9]+\.[0-9]{3}s build=
 check "--stats camera line" grep -Eq "^stats: $S1 camera 0: 128x128 rays=[0-9]+ render=[0-9]+\.[0-9]{3}s [0-9]+\.[0-9]{2} Mrays/s" "$TMP/stderr"
 "$RT" -o "$D" "$S1" 2>"$TMP/stderr"
 check "no progress when stderr is not a terminal" [ ! -s "$TMP/stderr" ]
+if command -v script >/dev/null 2>&1; then        # util-linux: a terminal to write to
+    script -qec "'$RT' -o '$D' '$S1'" /dev/null >"$TMP/tty" 2>&1
+    check "progress on a terminal: one self-overwriting line, cleared at the end" \
+        [ "$(grep -c "camera 0: .*%" "$TMP/tty")" -eq 1 -a "$(tail -c 4 "$TMP/tty" | od -An -c | tr -d ' ')" = '\r033[K' ]
+    script -qec "'$RT' -q -o '$D' '$S1'" /dev/null >"$TMP/tty" 2>&1
+    check "-q: no progress on a terminal either" [ ! -s "$TMP/tty" ]
+fi
 
 # ------------------------------------------------------- output files (§2)
 D=$(fresh names)
