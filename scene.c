@@ -196,6 +196,7 @@ static const char *scan_number(const char *s, int in_vector, double *out, int *o
         } else {
             inexact |= *q != '0';
             if (dexp < 100000) dexp++;
+            else inexact = 1;                 /* past the cap: strtod decides */
         }
     }
     if (*q == '.') {
@@ -204,6 +205,7 @@ static const char *scan_number(const char *s, int in_vector, double *out, int *o
                 m = m * 10 + (unsigned)(*q - '0');
                 nsig += m != 0;
                 if (dexp > -100000) dexp--;
+                else inexact = 1;
             } else {
                 inexact |= *q != '0';
             }
@@ -216,8 +218,10 @@ static const char *scan_number(const char *s, int in_vector, double *out, int *o
         q++;
         if (*q == '+' || *q == '-') eneg = *q++ == '-';
         if (!is_digit(*q)) return NULL;
-        for (; is_digit(*q); q++)
+        for (; is_digit(*q); q++) {
             if (e < 100000) e = e * 10 + (*q - '0');
+            else inexact = 1;
+        }
         dexp += eneg ? -e : e;
     }
     if (!ends_field(*q, in_vector)) return NULL;
