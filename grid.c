@@ -53,6 +53,7 @@ void ray_init(Ray *r, Vec3 o, Vec3 d)
         k = kx; kx = ky; ky = k;
     }
     r->kx = kx; r->ky = ky; r->kz = kz;
+    for (k = 0; k < 3; k++) r->neg[k] = dd[k] < 0 || (dd[k] == 0 && signbit(dd[k]));
     r->sx = df[kx] / df[kz];
     r->sy = df[ky] / df[kz];
     r->sz = 1.0f / df[kz];
@@ -265,6 +266,27 @@ static inline int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
     return 0;
 }
 
+static inline int clip(const double lo[3], const double hi[3], const Ray *r, double *ta,
+                       double *tb);
+
+/* Does the ray meet, for t in [ta, tb], the box around the contents of cell
+ * (ix, iy, iz) of L? B: that box in 255ths of the cell, rounded outwards
+ * (see cell_boxes). A ray crossing a cell away from its primitives - above
+ * a floor, past the side of a sphere - tests none of them. */
+static inline int meets_contents(const GridLevel *L, int ix, int iy, int iz, const uint8_t *b,
+                                 const Ray *r, double ta, double tb)
+{
+    const int i[3] = {ix, iy, iz};
+    double lo[3], hi[3];
+    int k;
+    for (k = 0; k < 3; k++) {
+        const double base = L->lo[k] + i[k] * L->cell[k], unit = L->cell[k] * (1.0 / 255);
+        lo[k] = base + b[k] * unit;
+        hi[k] = base + b[3 + k] * unit;
+    }
+    return clip(lo, hi, r, &ta, &tb);
+}
+
 /* the DDA's state on one axis */
 typedef struct Axis {
     double tnext, tdelta;       /* t of the next wall; t between walls */
@@ -272,101 +294,109 @@ typedef struct Axis {
     int    i, step, out;        /* cell, direction, the index past the end */
 } Axis;
 
-/* Axis K of the walk through L starting at t0; cell index as in walk */
+/* Axis K of the walk through L from t0 (inside L's box). */
 static inline void axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
                               double t0, long scale, Axis *a)
 {
+    const int neg = r->neg[k];
     double x = (o + t0 * d - L->lo[k]) * L->inv_cell[k];
     a->i = x <= 0 ? 0 : x >= L->n[k] ? L->n[k] - 1 : (int)x;
-    if (d > 0) {
-        a->step = 1;
-        a->out = L->n[k];
-        a->tnext = (L->lo[k] + (a->i + 1) * L->cell[k] - o) * r->inv[k];
-        a->tdelta = L->cell[k] * r->inv[k];
-    } else if (d < 0) {
-        a->step = -1;
-        a->out = -1;
-        a->tnext = (L->lo[k] + a->i * L->cell[k] - o) * r->inv[k];
-        a->tdelta = -L->cell[k] * r->inv[k];
-    } else {
-        a->step = 0;
-        a->out = -2;
-        a->tnext = INFINITY;
-        a->tdelta = 0;
-    }
+    a->step = neg ? -1 : 1;
+    a->out = neg ? -1 : L->n[k];
     a->stride = a->step * scale;
+    a->tdelta = L->cell[k] * (neg ? -r->inv[k] : r->inv[k]);
+    /* d == 0: no wall is ever crossed (0 * inf would be NaN) */
+    a->tnext = d == 0 ? INFINITY : (L->lo[k] + (a->i + !neg) * L->cell[k] - o) * r->inv[k];
 }
 
-/* Walk level L with a 3D-DDA over t in [ta, tb] (clipped to its box); for
- * the top level (SUBS) each cell with a sub-grid is walked in turn. Returns
- * 1 when the query is answered: an any hit, or a nearest hit that precedes
- * the far wall of its cell by the slack, so no later cell can hold a nearer
- * one. */
-static int walk(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
-                Query *q, int subs)
+/* [*ta, *tb] clipped to the box [lo, hi]; 0 if nothing is left. On an axis
+ * the ray runs parallel to, 0 * inf is NaN and leaves the range as it is. */
+static inline int clip(const double lo[3], const double hi[3], const Ray *r, double *ta,
+                       double *tb)
 {
-    const double o[3] = {r->o.x, r->o.y, r->o.z}, d[3] = {r->d.x, r->d.y, r->d.z};
-    double t0 = ta, t1 = tb;
-    Axis x, y, z;
-    size_t cell;
+    const double o[3] = {r->o.x, r->o.y, r->o.z};
+    double t0 = *ta, t1 = *tb;
     int k;
     for (k = 0; k < 3; k++) {
-        if (d[k] == 0) {
-            if (o[k] < L->lo[k] || o[k] > L->hi[k]) return 0;
-        } else {
-            double a = (L->lo[k] - o[k]) * r->inv[k], b = (L->hi[k] - o[k]) * r->inv[k];
-            if (a > b) {
-                double tmp = a; a = b; b = tmp;
-            }
-            if (a > t0) t0 = a;
-            if (b < t1) t1 = b;
-        }
+        const double n = ((r->neg[k] ? hi : lo)[k] - o[k]) * r->inv[k];
+        const double f = ((r->neg[k] ? lo : hi)[k] - o[k]) * r->inv[k];
+        if (n > t0) t0 = n;
+        if (f < t1) t1 = f;
     }
-    if (!(t0 <= t1)) return 0;                 /* also a NaN direction */
+    *ta = t0;
+    *tb = t1;
+    return t0 <= t1;                          /* false for NaN too */
+}
+
+static int walk_sub(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
+                    Query *q);
+
+/* Walk level L with a 3D-DDA over t in [ta, tb] (clipped to its box); on
+ * the top level (SUBS) a cell with a sub-grid is walked in turn. Returns 1
+ * when the query is answered: an any hit, or a nearest hit that precedes
+ * the far wall of its cell by the slack, so no later cell can hold a nearer
+ * one. */
+static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta,
+                             double tb, Query *q, int subs)
+{
+    double t0 = ta, t1 = tb, tx, ty, tz;
+    Axis x, y, z;
+    size_t cell;
+    if (!clip(L->lo, L->hi, r, &t0, &t1)) return 0;
     COUNT_WALK(q->any);
-    axis_start(L, r, 0, o[0], d[0], t0, 1, &x);
-    axis_start(L, r, 1, o[1], d[1], t0, L->n[0], &y);
-    axis_start(L, r, 2, o[2], d[2], t0, (long)L->n[0] * L->n[1], &z);
+    axis_start(L, r, 0, r->o.x, r->d.x, t0, 1, &x);
+    axis_start(L, r, 1, r->o.y, r->d.y, t0, L->n[0], &y);
+    axis_start(L, r, 2, r->o.z, r->d.z, t0, (long)L->n[0] * L->n[1], &z);
     cell = L->first + ((size_t)z.i * (size_t)L->n[1] + (size_t)y.i) * (size_t)L->n[0] + (size_t)x.i;
-    {
-        double tx = x.tnext, ty = y.tnext, tz = z.tnext;
-        for (;;) {
+    tx = x.tnext;
+    ty = y.tnext;
+    tz = z.tnext;
+    for (;;) {
+        double texit;
+        int axis;
+        COUNT_STEP(q->any);
+        if (tx < ty) {
+            if (tx < tz) { texit = tx; axis = 0; } else { texit = tz; axis = 2; }
+        } else {
+            if (ty < tz) { texit = ty; axis = 1; } else { texit = tz; axis = 2; }
+        }
+        if (g->cell_start[cell] != g->cell_start[cell + 1]) {
             int32_t s;
-            double texit;
-            int axis;
-            COUNT_STEP(q->any);
-            if (tx < ty) {
-                if (tx < tz) { texit = tx; axis = 0; } else { texit = tz; axis = 2; }
-            } else {
-                if (ty < tz) { texit = ty; axis = 1; } else { texit = tz; axis = 2; }
-            }
             if (subs && (s = g->cell_sub[cell]) >= 0) {
                 /* t0: where the walk entered this cell */
-                if (walk(g, &g->sub[s], r, t0 - q->slack, texit + q->slack, q, 0)) return 1;
-            } else if (g->cell_start[cell] != g->cell_start[cell + 1]) {
-                if (visit(g, r, cell, q)) return 1;
-            }
-            if (q->found && q->best.t < texit - q->slack) return 1;
-            if (texit > t1) return 0;
-            t0 = texit;
-            if (axis == 0) {
-                x.i += x.step;
-                if (x.i == x.out) return 0;
-                cell += (size_t)x.stride;
-                tx += x.tdelta;
-            } else if (axis == 1) {
-                y.i += y.step;
-                if (y.i == y.out) return 0;
-                cell += (size_t)y.stride;
-                ty += y.tdelta;
-            } else {
-                z.i += z.step;
-                if (z.i == z.out) return 0;
-                cell += (size_t)z.stride;
-                tz += z.tdelta;
+                if (walk_sub(g, &g->sub[s], r, t0 - q->slack, texit + q->slack, q)) return 1;
+            } else if (meets_contents(L, x.i, y.i, z.i, g->cell_box + 6 * cell, r,
+                                      t0 - q->slack, texit + q->slack) &&
+                       visit(g, r, cell, q)) {
+                return 1;
             }
         }
+        if (q->found && q->best.t < texit - q->slack) return 1;
+        if (texit > t1) return 0;
+        t0 = texit;
+        if (axis == 0) {
+            x.i += x.step;
+            if (x.i == x.out) return 0;
+            cell += (size_t)x.stride;
+            tx += x.tdelta;
+        } else if (axis == 1) {
+            y.i += y.step;
+            if (y.i == y.out) return 0;
+            cell += (size_t)y.stride;
+            ty += y.tdelta;
+        } else {
+            z.i += z.step;
+            if (z.i == z.out) return 0;
+            cell += (size_t)z.stride;
+            tz += z.tdelta;
+        }
     }
+}
+
+static int walk_sub(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
+                    Query *q)
+{
+    return walk_level(g, L, r, ta, tb, q, 0);
 }
 
 static int query(const Grid *g, const Ray *r, Query *q)
@@ -393,7 +423,7 @@ static int query(const Grid *g, const Ray *r, Query *q)
     /* Float hit distances are off by a few ulps of the coordinates
      * involved: walks reach this far beyond their range. */
     q->slack = (v3_maxabs(r->o) + g->maxabs) * (1.0 / 262144.0);   /* 2^-18 */
-    return walk(g, &g->top, r, q->tmin - q->slack, q->tmax + q->slack, q, 1) || q->found;
+    return walk_level(g, &g->top, r, q->tmin - q->slack, q->tmax + q->slack, q, 1) || q->found;
 }
 
 int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
@@ -636,6 +666,51 @@ static int build_subgrids(Grid *g, double margin)
     return 0;
 }
 
+/* The contents box of every cell that is tested (see meets_contents): the
+ * union of its primitives' bounds widened by the margin, clipped to the
+ * cell, in 255ths of the cell rounded outwards. */
+static void level_boxes(Grid *g, const GridLevel *L, double margin, int top)
+{
+    int x, y, z, k;
+    for (z = 0; z < L->n[2]; z++)
+        for (y = 0; y < L->n[1]; y++)
+            for (x = 0; x < L->n[0]; x++) {
+                const size_t c = cell_at(L, x, y, z);
+                const int i[3] = {x, y, z};
+                const uint32_t *p = g->cell_prims + g->cell_start[c];
+                const uint32_t *end = g->cell_prims + g->cell_start[c + 1];
+                uint8_t *b = g->cell_box + 6 * c;
+                double blo[3] = {INFINITY, INFINITY, INFINITY}, bhi[3] = {-INFINITY, -INFINITY, -INFINITY};
+                if (p == end || (top && g->cell_sub[c] >= 0)) continue;
+                for (; p < end; p++) {
+                    double lo[3], hi[3];
+                    prim_bounds(g, *p, lo, hi);
+                    for (k = 0; k < 3; k++) {
+                        if (lo[k] - margin < blo[k]) blo[k] = lo[k] - margin;
+                        if (hi[k] + margin > bhi[k]) bhi[k] = hi[k] + margin;
+                    }
+                }
+                for (k = 0; k < 3; k++) {
+                    double base = L->lo[k] + i[k] * L->cell[k];
+                    double a = L->cell[k] > 0 ? floor((blo[k] - base) / L->cell[k] * 255) : 0;
+                    double e = L->cell[k] > 0 ? ceil((bhi[k] - base) / L->cell[k] * 255) : 255;
+                    b[k] = (uint8_t)(a < 0 ? 0 : a > 255 ? 255 : a);
+                    b[3 + k] = (uint8_t)(e < 0 ? 0 : e > 255 ? 255 : e);
+                }
+            }
+}
+
+static int cell_boxes(Grid *g, double margin)
+{
+    uint32_t s;
+    g->cell_box = mem_alloc(6 * g->ncells);
+    if (g->cell_box == NULL) return -1;
+    memset(g->cell_box, 0, 6 * g->ncells);
+    level_boxes(g, &g->top, margin, 1);
+    for (s = 0; s < g->nsub; s++) level_boxes(g, &g->sub[s], margin, 0);
+    return 0;
+}
+
 int grid_build(Grid *g, const Scene *sc, int brute)
 {
     uint32_t p, s;
@@ -708,6 +783,7 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     if (g->cell_prims == NULL) goto nomem;
     for (p = g->nprim; p-- > 0;) place(g, &g->top, p, margin, g->cell_start, g->cell_prims, 1);
     if (build_subgrids(g, margin) != 0) goto nomem;
+    if (cell_boxes(g, margin) != 0) goto nomem;
     return 0;
 nomem:
     grid_free(g);
@@ -720,6 +796,7 @@ void grid_free(Grid *g)
     mem_free(g->sph);
     mem_free(g->sub);
     mem_free(g->cell_sub);
+    mem_free(g->cell_box);
     mem_free(g->dense);
     mem_free(g->cell_start);
     mem_free(g->cell_prims);

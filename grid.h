@@ -15,6 +15,7 @@
 typedef struct Ray {
     Vec3   o, d;
     double inv[3];          /* 1 / d, per axis (inf where d is 0) */
+    int    neg[3];          /* d's sign bit, per axis */
     float  of[3];           /* origin in float */
     int    kx, ky, kz;      /* kz: the axis of largest |d| */
     float  sx, sy, sz;      /* shear to the ray's frame */
@@ -51,6 +52,7 @@ typedef struct Grid {
     uint64_t  *dense;           /* a bit per top cell: it has a sub-grid */
     uint32_t  *cell_start;      /* top cells, then each sub-grid's; + 1 */
     uint32_t  *cell_prims;      /* primitive numbers, ascending in each cell */
+    uint8_t   *cell_box;        /* 6 per cell: its contents' box, in 255ths of it */
     size_t     ncells, nrefs;   /* all levels */
 } Grid;
 
