@@ -10,18 +10,24 @@
 
 #include "mem.h"
 
-/* The top level has GRID_LAMBDA * N^GRID_TOPEXP cells for N primitives, and
- * each top cell holding more than GRID_DENSE primitives a sub-grid of
- * GRID_LAMBDA_SUB cells per primitive: for surfaces made of small triangles
- * about N^0.6 top cells with one level of nesting is optimal (Ize, Shirley
- * and Parker, "Grid Creation Strategies for Efficient Ray Tracing", 2007);
- * the constants were found by measuring the bench scenes. */
-#define GRID_LAMBDA     8.0
-#define GRID_TOPEXP     0.6
+/* Two shapes of grid, chosen per scene. Primitives that fill space (clouds
+ * of spheres or triangles) get one level of about 2 cells per primitive.
+ * Primitives that form surfaces leave most cells of such a grid empty and
+ * crowd the rest, and get a coarse top level of 8 N^0.6 cells for N
+ * primitives with a sub-grid of 4 cells per primitive in every top cell of
+ * more than 4: for surfaces of small triangles about N^0.6 top cells with
+ * one level of nesting is optimal (Ize, Shirley and Parker, "Grid Creation
+ * Strategies for Efficient Ray Tracing", 2007). The constants were found by
+ * measuring the bench scenes. */
+#define GRID_VOLUME_LAMBDA   2.0
+#define GRID_VOLUME_DENSE    16
+#define GRID_SURFACE_LAMBDA  8.0
+#define GRID_SURFACE_EXP     0.6
+#define GRID_SURFACE_DENSE   4
+#define GRID_LAMBDA_SUB      4.0
+#define GRID_SAMPLE          65536     /* primitives sampled to tell the shape */
 #define GRID_MAX_AXIS   4096
 #define GRID_MAX_CELLS  (1u << 26)
-#define GRID_DENSE      4
-#define GRID_LAMBDA_SUB 4.0
 #define GRID_SUB_MAX_AXIS 128
 /* Single-precision triangle tests are used while every coordinate and the
  * ray origin stay within [2^-40, 2^40] in magnitude: beyond, products of
@@ -565,6 +571,35 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, double marg
     return (uint64_t)(c1[0] - c0[0] + 1) * (c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1);
 }
 
+/* 1 when the primitives form surfaces rather than fill space (see the top of
+ * the file): in a grid of one cell per primitive over a sample of them,
+ * fewer than half the cells are touched. -1 when out of memory. */
+static int looks_like_surfaces(const Grid *g)
+{
+    GridLevel L = g->top;
+    uint32_t stride = g->nprim > GRID_SAMPLE ? g->nprim / GRID_SAMPLE : 1, p, m = 0;
+    size_t c, n, touched = 0;
+    unsigned char *hit;
+    for (p = 0; p < g->nprim; p += stride) m++;
+    choose_resolution(&L, m, GRID_MAX_AXIS);
+    L.first = 0;
+    n = level_cells(&L);
+    hit = calloc(n, 1);
+    if (hit == NULL) return -1;
+    for (p = 0; p < g->nprim; p += stride) {
+        double lo[3], hi[3];
+        int c0[3], c1[3], x, y, z;
+        prim_bounds(g, p, lo, hi);
+        if (!box_cells(&L, lo, hi, 0, c0, c1)) continue;
+        for (z = c0[2]; z <= c1[2]; z++)
+            for (y = c0[1]; y <= c1[1]; y++)
+                for (x = c0[0]; x <= c1[0]; x++) hit[cell_at(&L, x, y, z)] = 1;
+    }
+    for (c = 0; c < n; c++) touched += hit[c];
+    free(hit);
+    return touched * 2 < n;
+}
+
 /* A dense top cell's sub-grid: the cell's box shrunk to its primitives. */
 static void sub_level(const Grid *g, const GridLevel *top, size_t c, double margin,
                       GridLevel *L)
@@ -598,22 +633,16 @@ static void sub_level(const Grid *g, const GridLevel *top, size_t c, double marg
     choose_resolution(L, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
 }
 
-/* Sub-grids in the top cells holding more than GRID_DENSE primitives: their
+/* Sub-grids in the top cells holding more than g->dense primitives: their
  * cells and references are appended to the top level's arrays. */
 static int build_subgrids(Grid *g, double margin)
 {
     size_t ntop = g->ncells, c, total_cells = ntop;
     uint64_t total_refs = g->nrefs;
     uint32_t s, *start, *prims;
-    g->dense = mem_alloc((ntop / 64 + 1) * sizeof *g->dense);
-    if (g->dense == NULL) return -1;
-    memset(g->dense, 0, (ntop / 64 + 1) * sizeof *g->dense);
     for (c = 0; c < ntop; c++) {
         g->cell_sub[c] = -1;
-        if (g->cell_start[c + 1] - g->cell_start[c] > GRID_DENSE) {
-            g->nsub++;
-            g->dense[c >> 6] |= UINT64_C(1) << (c & 63);
-        }
+        if (g->cell_start[c + 1] - g->cell_start[c] > g->dense) g->nsub++;
     }
     if (g->nsub == 0) return 0;
     g->sub = mem_alloc(g->nsub * sizeof *g->sub);
@@ -621,7 +650,7 @@ static int build_subgrids(Grid *g, double margin)
     for (c = 0, s = 0; c < ntop; c++) {
         const uint32_t *p, *end;
         GridLevel *L;
-        if (g->cell_start[c + 1] - g->cell_start[c] <= GRID_DENSE) continue;
+        if (g->cell_start[c + 1] - g->cell_start[c] <= g->dense) continue;
         L = &g->sub[s];
         sub_level(g, &g->top, c, margin, L);
         L->first = (uint32_t)total_cells;
@@ -760,7 +789,11 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     }
     if (brute) return 0;
     {
-        double target = GRID_LAMBDA * pow(g->nprim, GRID_TOPEXP);
+        int surface = looks_like_surfaces(g);
+        double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
+                                : GRID_VOLUME_LAMBDA * g->nprim;
+        if (surface < 0) goto nomem;
+        g->dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
     }
     g->ncells = level_cells(&g->top);
@@ -797,7 +830,6 @@ void grid_free(Grid *g)
     mem_free(g->sub);
     mem_free(g->cell_sub);
     mem_free(g->cell_box);
-    mem_free(g->dense);
     mem_free(g->cell_start);
     mem_free(g->cell_prims);
     memset(g, 0, sizeof *g);

@@ -47,9 +47,9 @@ typedef struct Grid {
     double     maxabs;          /* largest |coordinate| of the bounds */
     GridLevel  top;
     GridLevel *sub;             /* sub-grids of the dense top cells */
+    uint32_t   dense;           /* more primitives in a top cell: a sub-grid */
     uint32_t   nsub;
     int32_t   *cell_sub;        /* per top cell: its sub-grid, or -1 */
-    uint64_t  *dense;           /* a bit per top cell: it has a sub-grid */
     uint32_t  *cell_start;      /* top cells, then each sub-grid's; + 1 */
     uint32_t  *cell_prims;      /* primitive numbers, ascending in each cell */
     uint8_t   *cell_box;        /* 6 per cell: its contents' box, in 255ths of it */
