@@ -35,6 +35,15 @@
 #define GRID_FLOAT_MAX  1099511627776.0     /* 2^40 */
 #define GRID_FLOAT_MIN  (1.0 / 1099511627776.0)
 
+/* The per-primitive and per-cell steps of the walks must be inlined into
+ * them; gcc's heuristics leave some as calls, which cost a third of a
+ * triangle test. */
+#if defined(__GNUC__)
+#define HOT static inline __attribute__((always_inline))
+#else
+#define HOT static inline
+#endif
+
 void ray_init(Ray *r, Vec3 o, Vec3 d)
 {
     double dd[3], ad[3];
@@ -72,7 +81,7 @@ void ray_init(Ray *r, Vec3 o, Vec3 d)
  * origin and sheared so the ray is the +z axis; the signs of the three 2D
  * edge functions decide, recomputed in double when one is exactly zero, so
  * a ray through a shared edge or vertex hits at least one of the triangles. */
-static inline int tri_test_f(const Ray *r, const float *v, float *tout)
+HOT int tri_test_f(const Ray *r, const float *v, float *tout)
 {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     const float ox = r->of[kx], oy = r->of[ky], oz = r->of[kz];
@@ -104,7 +113,7 @@ static inline int tri_test_f(const Ray *r, const float *v, float *tout)
 }
 
 /* The same test in double, for scenes or origins outside the float range. */
-static inline int tri_test_d(const Ray *r, const float *v, double *tout)
+HOT int tri_test_d(const Ray *r, const float *v, double *tout)
 {
     const double dd[3] = {r->d.x, r->d.y, r->d.z}, oo[3] = {r->o.x, r->o.y, r->o.z};
     const int kx = r->kx, ky = r->ky, kz = r->kz;
@@ -131,7 +140,7 @@ int grid_triangle_test(const Ray *r, const float *v, float *t)
  * and radius squared. The discriminant comes from the centre's distance to
  * the line and the near root from the product of the roots, so neither
  * cancels for small spheres far away. */
-static inline int sph_roots(const Ray *r, const double *s, double *t0, double *t1)
+HOT int sph_roots(const Ray *r, const double *s, double *t0, double *t1)
 {
     const double fx = r->o.x - s[0], fy = r->o.y - s[1], fz = r->o.z - s[2];
     const double b = fx * r->d.x + fy * r->d.y + fz * r->d.z;
@@ -154,7 +163,7 @@ static inline int sph_roots(const Ray *r, const double *s, double *t0, double *t
 }
 
 /* t in (tmin, limit), or (tmin, limit] when INCL */
-static inline int in_range(double t, double tmin, double limit, int incl)
+HOT int in_range(double t, double tmin, double limit, int incl)
 {
     return t > tmin && (t < limit || (incl && t == limit));
 }
@@ -171,7 +180,7 @@ int grid_sphere_test(const Ray *r, Vec3 c, double radius, double tmin, double tm
 }
 
 /* §6: of two hits at the same t, the primitive written first wins. */
-static inline int precedes(const Grid *g, uint32_t a, uint32_t b)
+HOT int precedes(const Grid *g, uint32_t a, uint32_t b)
 {
     const uint32_t nt = g->ntri;
     if ((a < nt) == (b < nt)) return a < b;
@@ -181,7 +190,7 @@ static inline int precedes(const Grid *g, uint32_t a, uint32_t b)
 
 /* Test primitive P for a hit in (tmin, limit), or (tmin, limit] when INCL:
  * 1 and *tout, or 0. */
-static inline int test_prim(const Grid *g, const Ray *r, uint32_t p, double tmin,
+HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, double tmin,
                             double limit, int incl, int wide, double *tout)
 {
     double t0, t1;
@@ -205,7 +214,7 @@ static inline int test_prim(const Grid *g, const Ray *r, uint32_t p, double tmin
     return 1;
 }
 
-static inline int use_double(const Grid *g, const Ray *r)
+HOT int use_double(const Grid *g, const Ray *r)
 {
     double m = v3_maxabs(r->o);
     return g->maxabs > GRID_FLOAT_MAX || g->maxabs < GRID_FLOAT_MIN || m > GRID_FLOAT_MAX;
@@ -241,7 +250,7 @@ typedef struct Query {
 } Query;
 
 /* Test the primitives of CELL; 1 when the query is answered (any) */
-static inline int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
+HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
 {
     const uint32_t *p = g->cell_prims + g->cell_start[cell];
     const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
@@ -272,27 +281,6 @@ static inline int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
     return 0;
 }
 
-static inline int clip(const double lo[3], const double hi[3], const Ray *r, double *ta,
-                       double *tb);
-
-/* Does the ray meet, for t in [ta, tb], the box around the contents of cell
- * (ix, iy, iz) of L? B: that box in 255ths of the cell, rounded outwards
- * (see cell_boxes). A ray crossing a cell away from its primitives - above
- * a floor, past the side of a sphere - tests none of them. */
-static inline int meets_contents(const GridLevel *L, int ix, int iy, int iz, const uint8_t *b,
-                                 const Ray *r, double ta, double tb)
-{
-    const int i[3] = {ix, iy, iz};
-    double lo[3], hi[3];
-    int k;
-    for (k = 0; k < 3; k++) {
-        const double base = L->lo[k] + i[k] * L->cell[k], unit = L->cell[k] * (1.0 / 255);
-        lo[k] = base + b[k] * unit;
-        hi[k] = base + b[3 + k] * unit;
-    }
-    return clip(lo, hi, r, &ta, &tb);
-}
-
 /* the DDA's state on one axis */
 typedef struct Axis {
     double tnext, tdelta;       /* t of the next wall; t between walls */
@@ -301,7 +289,7 @@ typedef struct Axis {
 } Axis;
 
 /* Axis K of the walk through L from t0 (inside L's box). */
-static inline void axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
+HOT void axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
                               double t0, long scale, Axis *a)
 {
     const int neg = r->neg[k];
@@ -317,8 +305,7 @@ static inline void axis_start(const GridLevel *L, const Ray *r, int k, double o,
 
 /* [*ta, *tb] clipped to the box [lo, hi]; 0 if nothing is left. On an axis
  * the ray runs parallel to, 0 * inf is NaN and leaves the range as it is. */
-static inline int clip(const double lo[3], const double hi[3], const Ray *r, double *ta,
-                       double *tb)
+HOT int clip(const double lo[3], const double hi[3], const Ray *r, double *ta, double *tb)
 {
     const double o[3] = {r->o.x, r->o.y, r->o.z};
     double t0 = *ta, t1 = *tb;
@@ -371,9 +358,7 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
             if (subs && (s = g->cell_sub[cell]) >= 0) {
                 /* t0: where the walk entered this cell */
                 if (walk_sub(g, &g->sub[s], r, t0 - q->slack, texit + q->slack, q)) return 1;
-            } else if (meets_contents(L, x.i, y.i, z.i, g->cell_box + 6 * cell, r,
-                                      t0 - q->slack, texit + q->slack) &&
-                       visit(g, r, cell, q)) {
+            } else if (visit(g, r, cell, q)) {
                 return 1;
             }
         }
@@ -695,51 +680,6 @@ static int build_subgrids(Grid *g, double margin)
     return 0;
 }
 
-/* The contents box of every cell that is tested (see meets_contents): the
- * union of its primitives' bounds widened by the margin, clipped to the
- * cell, in 255ths of the cell rounded outwards. */
-static void level_boxes(Grid *g, const GridLevel *L, double margin, int top)
-{
-    int x, y, z, k;
-    for (z = 0; z < L->n[2]; z++)
-        for (y = 0; y < L->n[1]; y++)
-            for (x = 0; x < L->n[0]; x++) {
-                const size_t c = cell_at(L, x, y, z);
-                const int i[3] = {x, y, z};
-                const uint32_t *p = g->cell_prims + g->cell_start[c];
-                const uint32_t *end = g->cell_prims + g->cell_start[c + 1];
-                uint8_t *b = g->cell_box + 6 * c;
-                double blo[3] = {INFINITY, INFINITY, INFINITY}, bhi[3] = {-INFINITY, -INFINITY, -INFINITY};
-                if (p == end || (top && g->cell_sub[c] >= 0)) continue;
-                for (; p < end; p++) {
-                    double lo[3], hi[3];
-                    prim_bounds(g, *p, lo, hi);
-                    for (k = 0; k < 3; k++) {
-                        if (lo[k] - margin < blo[k]) blo[k] = lo[k] - margin;
-                        if (hi[k] + margin > bhi[k]) bhi[k] = hi[k] + margin;
-                    }
-                }
-                for (k = 0; k < 3; k++) {
-                    double base = L->lo[k] + i[k] * L->cell[k];
-                    double a = L->cell[k] > 0 ? floor((blo[k] - base) / L->cell[k] * 255) : 0;
-                    double e = L->cell[k] > 0 ? ceil((bhi[k] - base) / L->cell[k] * 255) : 255;
-                    b[k] = (uint8_t)(a < 0 ? 0 : a > 255 ? 255 : a);
-                    b[3 + k] = (uint8_t)(e < 0 ? 0 : e > 255 ? 255 : e);
-                }
-            }
-}
-
-static int cell_boxes(Grid *g, double margin)
-{
-    uint32_t s;
-    g->cell_box = mem_alloc(6 * g->ncells);
-    if (g->cell_box == NULL) return -1;
-    memset(g->cell_box, 0, 6 * g->ncells);
-    level_boxes(g, &g->top, margin, 1);
-    for (s = 0; s < g->nsub; s++) level_boxes(g, &g->sub[s], margin, 0);
-    return 0;
-}
-
 int grid_build(Grid *g, const Scene *sc, int brute)
 {
     uint32_t p, s;
@@ -816,7 +756,6 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     if (g->cell_prims == NULL) goto nomem;
     for (p = g->nprim; p-- > 0;) place(g, &g->top, p, margin, g->cell_start, g->cell_prims, 1);
     if (build_subgrids(g, margin) != 0) goto nomem;
-    if (cell_boxes(g, margin) != 0) goto nomem;
     return 0;
 nomem:
     grid_free(g);
@@ -829,7 +768,6 @@ void grid_free(Grid *g)
     mem_free(g->sph);
     mem_free(g->sub);
     mem_free(g->cell_sub);
-    mem_free(g->cell_box);
     mem_free(g->cell_start);
     mem_free(g->cell_prims);
     memset(g, 0, sizeof *g);

@@ -52,7 +52,6 @@ typedef struct Grid {
     int32_t   *cell_sub;        /* per top cell: its sub-grid, or -1 */
     uint32_t  *cell_start;      /* top cells, then each sub-grid's; + 1 */
     uint32_t  *cell_prims;      /* primitive numbers, ascending in each cell */
-    uint8_t   *cell_box;        /* 6 per cell: its contents' box, in 255ths of it */
     size_t     ncells, nrefs;   /* all levels */
 } Grid;
 

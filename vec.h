@@ -45,7 +45,7 @@ static inline double v3_len(Vec3 a)
     if (l2 > 1e-280 && l2 < 1e280) return sqrt(l2);
     m = v3_maxabs(a);
     if (!(m > 0) || !isfinite(m)) return m;
-    a = v3_scale(a, 1.0 / m);
+    a = v3(a.x / m, a.y / m, a.z / m);      /* not * (1 / m): inf for subnormal m */
     return m * sqrt(v3_dot(a, a));
 }
 /* Unit vector along a; (0 0 0) for a zero or non-finite a. */
@@ -55,7 +55,7 @@ static inline Vec3 v3_norm(Vec3 a)
     if (l2 > 1e-280 && l2 < 1e280) return v3_scale(a, 1.0 / sqrt(l2));
     m = v3_maxabs(a);
     if (!(m > 0) || !isfinite(m)) return v3(0, 0, 0);
-    a = v3_scale(a, 1.0 / m);
+    a = v3(a.x / m, a.y / m, a.z / m);
     return v3_scale(a, 1.0 / sqrt(v3_dot(a, a)));
 }
 
