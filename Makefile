@@ -41,6 +41,7 @@ sanitize: build/asan
 tsan: build/tsan
 build/asan build/tsan: FORCE
 	rm -rf $@ && mkdir -p $@ && cp -R $(SAN_SOURCES) $@/
+	rm -rf $@/tests/fuzz/corpus $@/tests/fuzz/artifacts
 	$(MAKE) -C $@ clean
 	SKIP_ULIMIT_V=1 $(MAKE) -C $@ test CFLAGS='-O1 -g -fno-omit-frame-pointer $(SAN_FLAGS_$(@F))' \
 		LDFLAGS='$(SAN_FLAGS_$(@F))'
@@ -56,9 +57,10 @@ valgrind: raytracer
 FORCE:
 
 include bench/Makefile.inc
+include tests/fuzz/Makefile.inc
 
 clean:
-	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss
+	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss tests/fuzz/fuzz_scene
 	rm -rf build
 
 .PHONY: all test clean sanitize tsan valgrind FORCE
