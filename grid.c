@@ -69,9 +69,9 @@ void ray_init(Ray *r, Vec3 o, Vec3 d)
     }
     r->kx = kx; r->ky = ky; r->kz = kz;
     for (k = 0; k < 3; k++) r->neg[k] = dd[k] < 0 || (dd[k] == 0 && signbit(dd[k]));
-    r->sx = df[kx] / df[kz];
-    r->sy = df[ky] / df[kz];
     r->sz = 1.0f / df[kz];
+    r->sx = df[kx] * r->sz;
+    r->sy = df[ky] * r->sz;
 }
 
 /* ------------------------------------------------------------------ */

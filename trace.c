@@ -108,6 +108,21 @@ static int refract(Vec3 d, Vec3 n, double eta, Vec3 *out)
 
 static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level);
 
+/* x^e for the Blinn-Phong factor, x in [0, 1]: whole exponents up to 4096
+ * (the usual ones) by repeated squaring, a few ulps from pow and several
+ * times faster; the rest by pow. 0^0 is 1 either way (§7). */
+static double spec_pow(double x, double e)
+{
+    double r = 1;
+    unsigned n;
+    if (!(e >= 0 && e <= 4096) || e != (double)(unsigned)e) return pow(x, e);
+    for (n = (unsigned)e; n > 0; n >>= 1) {
+        if (n & 1) r *= x;
+        x *= x;
+    }
+    return r;
+}
+
 static Vec3 trace_ray(Tracer *tr, Vec3 o, Vec3 d, int k, int level)
 {
     Ray ray;
@@ -150,7 +165,7 @@ static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *
             double ndh = v3_dot(nf, hv);
             if (ndh < 0) ndh = 0;
             if (ndh > 1) ndh = 1;                 /* rounding; pow must not blow up */
-            L = v3_add(L, v3_scale(v3_mul(v3_load(m->specular), E), pow(ndh, m->spec_exp)));
+            L = v3_add(L, v3_scale(v3_mul(v3_load(m->specular), E), spec_pow(ndh, m->spec_exp)));
         }
     }
     return L;
