@@ -261,7 +261,10 @@ HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
             if (q->mailbox[*p % MAILBOX] == *p) continue;
             q->mailbox[*p % MAILBOX] = *p;
             COUNT_TEST(1);
-            if (test_prim(g, r, *p, q->tmin, q->tmax, 0, q->wide, &t)) return 1;
+            if (test_prim(g, r, *p, q->tmin, q->tmax, 0, q->wide, &t)) {
+                q->best.prim = *p;
+                return 1;
+            }
         }
         return 0;
     }
@@ -400,7 +403,10 @@ static int query(const Grid *g, const Ray *r, Query *q)
         for (p = 0; p < g->nprim; p++) {
             if (!test_prim(g, r, p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t))
                 continue;
-            if (q->any) return 1;
+            if (q->any) {
+                q->best.prim = p;
+                return 1;
+            }
             if (!q->found || t < q->best.t || precedes(g, p, q->best.prim)) {
                 q->best.t = t;
                 q->best.prim = p;
@@ -441,6 +447,19 @@ int grid_any(const Grid *g, const Ray *r, double tmin, double tmax)
     q.tmax = tmax;
     q.any = 1;
     return query(g, r, &q);
+}
+
+int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_t *hint)
+{
+    Query q;
+    double t;
+    if (*hint < g->nprim && test_prim(g, r, *hint, tmin, tmax, 0, use_double(g, r), &t)) return 1;
+    q.tmin = tmin;
+    q.tmax = tmax;
+    q.any = 1;
+    if (!query(g, r, &q)) return 0;
+    *hint = q.best.prim;
+    return 1;
 }
 
 /* ------------------------------------------------------------------ */

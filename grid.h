@@ -69,6 +69,11 @@ int  grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
 /* Some hit with tmin < t < tmax (shadow rays): 1 or 0. */
 int  grid_any(const Grid *g, const Ray *r, double tmin, double tmax);
 
+/* The same answer, trying first the primitive *HINT (any value; one that
+ * is not a primitive is skipped), which is set to the blocker found: shadow
+ * rays to one light from nearby points tend to meet the same blocker. */
+int  grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_t *hint);
+
 /* The single-precision triangle test alone (for the unit tests): 1 and *t
  * where the ray meets the triangle V (9 floats), whatever the sign of t. */
 int  grid_triangle_test(const Ray *r, const float *v, float *t);

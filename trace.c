@@ -24,10 +24,13 @@
 #define NOINLINE
 #endif
 
+#define TRACE_HINTS 256
+
 typedef struct Tracer {
     const Scene *sc;
     const Grid  *g;
     uint64_t     rays;
+    uint32_t     hint[TRACE_HINTS];   /* last blocker of light j, for j < TRACE_HINTS */
 } Tracer;
 
 /* A hit ready for shading. */
@@ -156,7 +159,9 @@ static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *
             Ray shadow;
             ray_init(&shadow, po, v3_scale(sv, 1.0 / sd));
             tr->rays++;
-            if (grid_any(tr->g, &shadow, 0, sd * SHADOW_END)) continue;
+            if (j < TRACE_HINTS ? grid_any_hint(tr->g, &shadow, 0, sd * SHADOW_END, &tr->hint[j])
+                                : grid_any(tr->g, &shadow, 0, sd * SHADOW_END))
+                continue;
         }
         E = v3_scale(v3_load(lt->intensity), 1.0 / (4 * VEC_PI * r2));
         L = v3_add(L, v3_scale(v3_mul(v3_load(m->diffuse), E), ndl));
@@ -234,6 +239,7 @@ Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
     tr.sc = sc;
     tr.g = g;
     tr.rays = 0;
+    memset(tr.hint, 0xff, sizeof tr.hint);
     L = primary(&tr, view, view_ray(view, i, j));
     *rays += tr.rays;
     return L;
@@ -247,6 +253,7 @@ void trace_rows(const Scene *sc, const Grid *g, const View *view, int y0, int y1
     tr.sc = sc;
     tr.g = g;
     tr.rays = 0;
+    memset(tr.hint, 0xff, sizeof tr.hint);
     for (j = y0; j < y1; j++) {
         for (i = 0; i < view->width; i++) {
             Vec3 L = primary(&tr, view, view_ray(view, i, j));

@@ -558,7 +558,7 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
     Scene sc;
     Grid g, bf;
     uint64_t st = seed;
-    uint32_t twin[1024], nprim;
+    uint32_t twin[1024], nprim, hint;
     int k, nbad = 0, nany = 0, nlater = 0, nhit = 0, shown = 0;
     nprim = random_scene(&b, &st, scale, flat, twin);
     CHECK(load(&sc, b.s) == 0 && sc.ntri + sc.nsph == nprim);
@@ -569,12 +569,13 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
     }
     CHECK(grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0);
     CHECK(g.ncells > 1);
+    hint = UINT32_MAX;
     for (k = 0; k < 4000; k++) {
         Vec3 o, d;
         double tmin = 0, tmax = INFINITY;
         Hit hg, hb;
         Ray r;
-        int fg, fb, ag, ab, mode = k % 8;
+        int fg, fb, ag, ab, ah, mode = k % 8;
         if (k % 2) o = v3(range(&st, -12, 12), range(&st, -12, 12), range(&st, -12, 12));
         else do {
             o = v3(range(&st, -40, 40), range(&st, -40, 40), range(&st, -40, 40));
@@ -602,6 +603,11 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
         fb = grid_nearest(&bf, &r, tmin, tmax, &hb);
         ag = grid_any(&g, &r, tmin, tmax);
         ab = grid_any(&bf, &r, tmin, tmax);
+        /* a hint, kept from the last blocker or drawn (not always a primitive), never
+         * changes the answer; after a block it names a primitive */
+        if (xorshift(&st) % 4 == 0) hint = (uint32_t)(xorshift(&st) % (nprim + 2));
+        ah = grid_any_hint(&g, &r, tmin, tmax, &hint);
+        if (ah != ab || (ah && hint >= nprim)) nany++;
         if (fg != fb || (fb && (hg.prim != hb.prim || hg.t != hb.t))) {
             nbad++;
             if (shown++ < 5)
