@@ -14,7 +14,7 @@
 #endif
 
 #define MEM_HEADER 64                    /* keeps the data 64-byte aligned */
-#define MEM_MAP_MIN ((size_t)4 << 20)    /* smaller blocks come from malloc */
+#define MEM_MAP_MIN ((size_t)64 << 10)   /* smaller blocks come from malloc */
 
 typedef struct Block {
     size_t mapped;                       /* size of the mapping; 0: malloc'd */
@@ -37,6 +37,15 @@ static void hint(void *p, size_t size)
     (void)p; (void)size;
 #endif
 }
+
+static void populate(void *p, size_t size)
+{
+#if defined(MADV_POPULATE_WRITE)
+    madvise(p, size, MADV_POPULATE_WRITE);
+#else
+    (void)p; (void)size;
+#endif
+}
 #endif
 
 void *mem_alloc(size_t n)
@@ -49,6 +58,7 @@ void *mem_alloc(size_t n)
         void *p = mmap(NULL, size, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
         if (p == MAP_FAILED) return NULL;
         hint(p, size);
+        populate(p, size);
         b = p;
         b->mapped = size;
         b->size = n;
@@ -70,12 +80,13 @@ void *mem_realloc(void *p, size_t n)
     b = (Block *)((char *)p - MEM_HEADER);
 #ifdef MEM_MAPS
     if (b->mapped > 0) {
-        size_t size = map_size(n);
+        size_t size = map_size(n), old = b->mapped;
         void *q;
-        if (size == b->mapped) return p;
-        q = mremap(b, b->mapped, size, MREMAP_MAYMOVE);
+        if (size == old) return p;
+        q = mremap(b, old, size, MREMAP_MAYMOVE);
         if (q == MAP_FAILED) return NULL;
         hint(q, size);
+        if (size > old) populate((char *)q + old, size - old);
         b = q;
         b->mapped = size;
         b->size = n;

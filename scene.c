@@ -181,7 +181,7 @@ static const double pow10_exact[23] = {
  * are both exact doubles, so one IEEE multiplication or division gives the
  * correctly rounded result, the same bytes as strtod. Everything else - more
  * significant digits, larger exponents - goes to strtod. */
-static const char *scan_number(const char *s, int in_vector, double *out, int *overflow)
+static const char *scan_number_full(const char *s, int in_vector, double *out, int *overflow)
 {
     const char *q = s;
     uint64_t m = 0;
@@ -244,6 +244,35 @@ static const char *scan_number(const char *s, int in_vector, double *out, int *o
         *out = v;                             /* §3: underflow is what strtod gives */
     }
     return q;
+}
+
+/* The common case first: at most 19 digits in all, no exponent, a field
+ * end, and then an exact conversion (as above). It gives what
+ * scan_number_full gives, without its bookkeeping; anything else goes
+ * there. */
+static inline const char *scan_number(const char *s, int in_vector, double *out, int *overflow)
+{
+    const char *q = s;
+    uint64_t m = 0;
+    int nd = 0, nf = 0, neg = 0;
+    if (*q == '+' || *q == '-') neg = *q++ == '-';
+    for (; is_digit(*q) && nd < 19; q++, nd++) m = m * 10 + (unsigned)(*q - '0');
+    if (*q == '.')
+        for (q++; is_digit(*q) && nd < 19; q++, nd++, nf++) m = m * 10 + (unsigned)(*q - '0');
+    if (nd > 0 && !is_digit(*q) && *q != 'e' && *q != 'E' && ends_field(*q, in_vector)) {
+        if (m == 0) {
+            *overflow = 0;
+            *out = neg ? -0.0 : 0.0;
+            return q;
+        }
+        if (m <= (UINT64_C(1) << 53) && nf <= 22) {
+            double v = (double)m / pow10_exact[nf];
+            *overflow = 0;
+            *out = neg ? -v : v;
+            return q;
+        }
+    }
+    return scan_number_full(s, in_vector, out, overflow);
 }
 
 int scene_read_number(const char *s, double *out)
@@ -738,6 +767,10 @@ static void parse_lines(Lexer *lx, Builder *b)
             else
                 parse_entry(lx, b);
         }
+        if (*lx->p == '\n') {                 /* where a parsed entry stops */
+            p = lx->p + 1;
+            continue;
+        }
         nl = memchr(lx->p, '\n', (size_t)(lx->end - lx->p));
         p = nl ? nl + 1 : lx->end;
     }
@@ -807,11 +840,23 @@ static uint32_t find_material(const Material *mat, uint32_t n, int32_t index)
 }
 
 /* slot of each raw material index in RAW[0..N), written back if WRITE;
- * returns how many have no M entry */
-static uint32_t map_materials(const Scene *sc, uint32_t *raw, uint32_t n, int write)
+ * returns how many have no M entry. TABLE, when not NULL, holds the slot of
+ * each index from sc->mat[0].index on, SPAN of them (UINT32_MAX: none). */
+static uint32_t map_materials(const Scene *sc, const uint32_t *table, uint32_t span,
+                              uint32_t *raw, uint32_t n, int write)
 {
     uint32_t i, slot = UINT32_MAX, nbad = 0;
     int32_t last = 0;
+    if (table != NULL) {
+        uint32_t base = (uint32_t)sc->mat[0].index;
+        for (i = 0; i < n; i++) {
+            uint32_t off = raw[i] - base;       /* wraps: below base is past span */
+            slot = off < span ? table[off] : UINT32_MAX;
+            if (slot == UINT32_MAX) nbad++;
+            else if (write) raw[i] = slot;
+        }
+        return nbad;
+    }
     for (i = 0; i < n; i++) {
         int32_t idx = (int32_t)raw[i];
         if (i == 0 || idx != last) slot = find_material(sc->mat, sc->nmat, idx);
@@ -831,11 +876,27 @@ static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
     uint32_t isph = 0, itri = 0;
     unsigned long line = 0;
     const char *p;
-    if (map_materials(sc, sc->sph_mat, sc->nsph, 0) + map_materials(sc, sc->tri_mat, sc->ntri, 0) == 0) {
-        map_materials(sc, sc->sph_mat, sc->nsph, 1);
-        map_materials(sc, sc->tri_mat, sc->ntri, 1);
+    uint32_t *table = NULL, span = 0, i;
+    /* a lookup table when the indices are dense enough (its size is bounded
+     * by the number of M entries, so by the file size); else binary search */
+    if (sc->nmat > 0) {
+        int64_t range = (int64_t)sc->mat[sc->nmat - 1].index - sc->mat[0].index + 1;
+        if (range <= 4 * (int64_t)sc->nmat + 4096 &&
+            (table = mem_alloc((size_t)range * sizeof *table)) != NULL) {
+            span = (uint32_t)range;
+            memset(table, 0xff, (size_t)range * sizeof *table);
+            for (i = 0; i < sc->nmat; i++)
+                table[(uint32_t)(sc->mat[i].index - sc->mat[0].index)] = i;
+        }
+    }
+    if (map_materials(sc, table, span, sc->sph_mat, sc->nsph, 0) +
+        map_materials(sc, table, span, sc->tri_mat, sc->ntri, 0) == 0) {
+        map_materials(sc, table, span, sc->sph_mat, sc->nsph, 1);
+        map_materials(sc, table, span, sc->tri_mat, sc->ntri, 1);
+        mem_free(table);
         return;
     }
+    mem_free(table);
     for (p = lx->p; p < lx->end;) {
         const char *nl = memchr(p, '\n', (size_t)(lx->end - p));
         line++;
@@ -962,6 +1023,11 @@ static int map_file(int fd, size_t len, Text *t)
         munmap(base, size);
         return -1;
     }
+#ifdef MADV_POPULATE_READ
+    /* the page tables in one call rather than a fault per page (Linux 5.14;
+     * an older kernel says EINVAL and the faults happen as before) */
+    (void)madvise(f, len, MADV_POPULATE_READ);
+#endif
     t->buf = base;
     t->len = len;
     t->mapped = size;
