@@ -8,6 +8,9 @@
 #   RUNS=N        runs per program and scene, medians reported (default 3)
 #   THREADS=N     pass -j N to both programs (default: theirs, all CPUs)
 #   EMBREE_REF=P  the peer (default /tmp/embree_ref/embree_ref); skipped if absent
+#   BASELINE=P    a previous raytracer binary to run too, rows 'previous'
+#   BASELINE_REV=R  or a git revision of this repository, built into a
+#                 temporary directory, for the same rows
 #   SCENES="a b"  run only these scenes (default all)
 #
 # Scenes are generated into bench/out/ only when missing or made at another
@@ -22,6 +25,8 @@ SCALE=${SCALE:-1}
 RUNS=${RUNS:-3}
 THREADS=${THREADS:-}
 PEER=${EMBREE_REF:-/tmp/embree_ref/embree_ref}
+BASE=${BASELINE:-}
+BASE_REV=${BASELINE_REV:-}
 BENCH=$(dirname "$0")
 GEN=$BENCH/gen
 RSS=$BENCH/rss
@@ -47,6 +52,9 @@ done
 
 HAVE_OURS=1
 [ -x "$RT" ] || { HAVE_OURS=0; echo "bench: warning: $RT is not an executable; its columns will be '-'" >&2; }
+HAVE_BASE=0
+[ -z "$BASE" ] || [ -x "$BASE" ] || die "BASELINE: $BASE is not an executable"
+[ -z "$BASE" ] || HAVE_BASE=1
 HAVE_PEER=1
 [ -x "$PEER" ] || { HAVE_PEER=0; echo "bench: note: no Embree peer at $PEER (set EMBREE_REF); ours only" >&2; }
 
@@ -71,6 +79,15 @@ trap 'rm -rf "$TMP"' EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 RES=$TMP/results
+if [ -n "$BASE_REV" ]; then
+    [ "$HAVE_BASE" = 0 ] || die "give BASELINE or BASELINE_REV, not both"
+    mkdir "$TMP/base" || exit 1
+    echo "bench: building revision $BASE_REV as the baseline" >&2
+    { git -C "$BENCH/.." archive "$BASE_REV" | tar -x -C "$TMP/base"; } &&
+        make -s -C "$TMP/base" raytracer >&2 || die "cannot build revision $BASE_REV"
+    BASE=$TMP/base/raytracer
+    HAVE_BASE=1
+fi
 : > "$RES"
 OURS_FAILED=0
 
@@ -134,6 +151,10 @@ for scene in $SCENES; do
         else
             echo "$scene ours 0 - - - - - - - 127" >> "$RES"
         fi
+        if [ "$HAVE_BASE" = 1 ]; then
+            # shellcheck disable=SC2086
+            run_one prev "$BASE" --stats $JOPT -o "$TMP/img" "$f"
+        fi
         if [ "$HAVE_PEER" = 1 ]; then
             # shellcheck disable=SC2086
             run_one peer "$PEER" --stats $JOPT -o "$TMP/img" "$f"
@@ -153,7 +174,7 @@ DATE=$(date '+%Y-%m-%d %H:%M:%S %Z')
 ARCH=$(uname -m)
 
 report() {   # report text|md
-    awk -v mode="$1" -v peer="$HAVE_PEER" '
+    awk -v mode="$1" -v peer="$HAVE_PEER" -v base="$HAVE_BASE" '
     function median(key, n,   i, j, t, a) {
         for (i = 1; i <= n; i++) a[i] = val[key, i]
         for (i = 2; i <= n; i++) { t = a[i]; for (j = i - 1; j >= 1 && a[j] > t; j--) a[j + 1] = a[j]; a[j + 1] = t }
@@ -180,8 +201,10 @@ report() {   # report text|md
         val[s SUBSEP k SUBSEP "rss", n] = $10 / 1024
     }
     END {
-        nk = peer ? 3 : 1; kinds[1] = "ours"; kinds[2] = "peer"; kinds[3] = "packets"
-        names["ours"] = "ours"; names["peer"] = "embree"; names["packets"] = "packets"
+        nk = 1; kinds[1] = "ours"
+        if (base) kinds[++nk] = "prev"
+        if (peer) { kinds[++nk] = "peer"; kinds[++nk] = "packets" }
+        names["ours"] = "ours"; names["prev"] = "previous"; names["peer"] = "embree"; names["packets"] = "packets"
         split("parse build render wall mrays rss", metrics, " ")
         if (mode == "md") {
             row("scene", "prims", "impl", "parse s", "build s", "render s", "total s", "Mrays/s", "RSS MB", "total ×", "render ×", "RSS ×")
@@ -207,7 +230,7 @@ report() {   # report text|md
             }
         }
         if (mode == "md") print ""
-        print "ratios are ours / peer (> 1: ours slower or bigger); times in seconds, medians of each column"
+        print "ratios are ours / the program of the row (> 1: ours slower or bigger); times in seconds, medians of each column"
         if (mode == "md") print ""
         for (j = 2; j <= nk; j++) {
             k = kinds[j]
@@ -221,7 +244,7 @@ report() {   # report text|md
 
 echo
 echo "raytracer bench  $DATE  rev $REV  $ARCH  $NPROC CPUs  $CPU"
-echo "SCALE=$NSCALE RUNS=$RUNS THREADS=${THREADS:-all} ours=$RT peer=$( [ "$HAVE_PEER" = 1 ] && echo "$PEER" || echo - )"
+echo "SCALE=$NSCALE RUNS=$RUNS THREADS=${THREADS:-all} ours=$RT previous=${BASE_REV:-${BASE:--}} peer=$( [ "$HAVE_PEER" = 1 ] && echo "$PEER" || echo - )"
 echo
 report text
 {
@@ -230,7 +253,7 @@ report text
     echo "* date: $DATE"
     echo "* revision: $REV"
     echo "* machine: $ARCH, $NPROC CPUs, $CPU"
-    echo "* SCALE=$NSCALE, RUNS=$RUNS, THREADS=${THREADS:-all}; ours: \`$RT\`; peer: \`$( [ "$HAVE_PEER" = 1 ] && echo "$PEER" || echo - )\` (embree: single rays, packets: \`--packets\`)"
+    echo "* SCALE=$NSCALE, RUNS=$RUNS, THREADS=${THREADS:-all}; ours: \`$RT\`; peer: \`$( [ "$HAVE_PEER" = 1 ] && echo "$PEER" || echo - )\` (embree: single rays, packets: \`--packets\`); previous: \`${BASE_REV:-${BASE:--}}\`"
     echo
     report md
 } > "$BENCH/last.md.tmp" && mv "$BENCH/last.md.tmp" "$BENCH/last.md" || echo "bench: error: cannot write $BENCH/last.md" >&2
