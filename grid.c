@@ -1,6 +1,6 @@
-/* grid.c - the uniform grid: built by counting then scattering into flat
- * arrays, walked by a 3D-DDA (Amanatides and Woo, Eurographics 1987) for
- * nearest and any hits (SPEC §6, §8). */
+/* grid.c - the two-level uniform grid: built by counting then scattering
+ * into flat arrays, walked by a 3D-DDA (Amanatides and Woo, Eurographics
+ * 1987) for nearest and any hits (SPEC §6, §8). */
 #include "grid.h"
 
 #include <errno.h>
@@ -11,7 +11,8 @@
 #include "mem.h"
 
 /* Two shapes of grid, chosen per scene. Primitives that fill space (clouds
- * of spheres or triangles) get one level of about 2 cells per primitive.
+ * of spheres or triangles) get about 2 top cells per primitive, and a
+ * sub-grid in each top cell of more than 16.
  * Primitives that form surfaces leave most cells of such a grid empty and
  * crowd the rest, and get a coarse top level of 8 N^0.6 cells for N
  * primitives with a sub-grid of 4 cells per primitive in every top cell of
@@ -34,6 +35,9 @@
  * three coordinates leave the float range (the scene allows 1e18). */
 #define GRID_FLOAT_MAX  1099511627776.0     /* 2^40 */
 #define GRID_FLOAT_MIN  (1.0 / 1099511627776.0)
+/* float hit points and distances are off by a few ulps of the coordinates
+ * involved: cells are widened, and walks reach, this share of them */
+#define GRID_ULPS       (1.0 / 262144.0)        /* 2^-18 */
 
 /* The per-primitive and per-cell steps of the walks must be inlined into
  * them; gcc's heuristics leave some as calls, which cost a third of a
@@ -214,24 +218,7 @@ HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, double tmin,
     return 1;
 }
 
-HOT int use_double(const Grid *g, const Ray *r)
-{
-    double m = v3_maxabs(r->o);
-    return g->maxabs > GRID_FLOAT_MAX || g->maxabs < GRID_FLOAT_MIN || m > GRID_FLOAT_MAX;
-}
 
-#ifdef GRID_COUNT
-unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2], cnt_steps[2], cnt_walks[2];
-#define COUNT(k, n) (cnt_cells[k]++)
-#define COUNT_TEST(k) (cnt_tests[k]++)
-#define COUNT_STEP(k) (cnt_steps[k]++)
-#define COUNT_WALK(k) (cnt_walks[k]++)
-#else
-#define COUNT(k, n) ((void)0)
-#define COUNT_TEST(k) ((void)0)
-#define COUNT_STEP(k) ((void)0)
-#define COUNT_WALK(k) ((void)0)
-#endif
 
 /* ------------------------------------------------------------------ */
 /* walks                                                               */
@@ -249,39 +236,44 @@ typedef struct Query {
     Hit    best;
 } Query;
 
+/* Test primitive P for query Q: 1 when that answers it (an any hit); a
+ * nearer hit, or one at the same t written earlier, becomes the best. */
+HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q)
+{
+    double t;
+    /* a tie at best.t can still win: test up to and including it */
+    if (!test_prim(g, r, p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t))
+        return 0;
+    if (q->any) {
+        q->best.prim = p;
+        return 1;
+    }
+    if (!q->found || t < q->best.t || precedes(g, p, q->best.prim)) {
+        q->best.t = t;
+        q->best.prim = p;
+        q->found = 1;
+    }
+    return 0;
+}
+
 /* Test the primitives of CELL; 1 when the query is answered (any) */
 HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
 {
     const uint32_t *p = g->cell_prims + g->cell_start[cell];
     const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
-    double t;
-    COUNT(q->any, 0);
-    if (q->any) {
-        for (; p < end; p++) {
-            if (q->mailbox[*p % MAILBOX] == *p) continue;
-            q->mailbox[*p % MAILBOX] = *p;
-            COUNT_TEST(1);
-            if (test_prim(g, r, *p, q->tmin, q->tmax, 0, q->wide, &t)) {
-                q->best.prim = *p;
-                return 1;
-            }
-        }
-        return 0;
-    }
     for (; p < end; p++) {
-        /* a hit of a primitive tested before has been weighed already */
+        /* a primitive tested before has been weighed already */
         if (q->mailbox[*p % MAILBOX] == *p) continue;
         q->mailbox[*p % MAILBOX] = *p;
-        COUNT_TEST(0);
-        /* a tie at best.t can still win: test up to and including it */
-        if (test_prim(g, r, *p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t) &&
-            (!q->found || t < q->best.t || precedes(g, *p, q->best.prim))) {
-            q->best.t = t;
-            q->best.prim = *p;
-            q->found = 1;
-        }
+        if (take(g, r, *p, q)) return 1;
     }
     return 0;
+}
+
+/* cell (x, y, z) of level L */
+HOT size_t cell_at(const GridLevel *L, int x, int y, int z)
+{
+    return L->first + ((size_t)z * (size_t)L->n[1] + (size_t)y) * (size_t)L->n[0] + (size_t)x;
 }
 
 /* the DDA's state on one axis */
@@ -324,33 +316,28 @@ HOT int clip(const double lo[3], const double hi[3], const Ray *r, double *ta, d
     return t0 <= t1;                          /* false for NaN too */
 }
 
-static int walk_sub(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
-                    Query *q);
-
 /* Walk level L with a 3D-DDA over t in [ta, tb] (clipped to its box); on
  * the top level (SUBS) a cell with a sub-grid is walked in turn. Returns 1
  * when the query is answered: an any hit, or a nearest hit that precedes
  * the far wall of its cell by the slack, so no later cell can hold a nearer
  * one. */
-static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta,
-                             double tb, Query *q, int subs)
+static int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta,
+                      double tb, Query *q, int subs)
 {
     double t0 = ta, t1 = tb, tx, ty, tz;
     Axis x, y, z;
     size_t cell;
     if (!clip(L->lo, L->hi, r, &t0, &t1)) return 0;
-    COUNT_WALK(q->any);
     axis_start(L, r, 0, r->o.x, r->d.x, t0, 1, &x);
     axis_start(L, r, 1, r->o.y, r->d.y, t0, L->n[0], &y);
     axis_start(L, r, 2, r->o.z, r->d.z, t0, (long)L->n[0] * L->n[1], &z);
-    cell = L->first + ((size_t)z.i * (size_t)L->n[1] + (size_t)y.i) * (size_t)L->n[0] + (size_t)x.i;
+    cell = cell_at(L, x.i, y.i, z.i);
     tx = x.tnext;
     ty = y.tnext;
     tz = z.tnext;
     for (;;) {
         double texit;
         int axis;
-        COUNT_STEP(q->any);
         if (tx < ty) {
             if (tx < tz) { texit = tx; axis = 0; } else { texit = tz; axis = 2; }
         } else {
@@ -360,7 +347,7 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
             int32_t s;
             if (subs && (s = g->cell_sub[cell]) >= 0) {
                 /* t0: where the walk entered this cell */
-                if (walk_sub(g, &g->sub[s], r, t0 - q->slack, texit + q->slack, q)) return 1;
+                if (walk_level(g, &g->sub[s], r, t0 - q->slack, texit + q->slack, q, 0)) return 1;
             } else if (visit(g, r, cell, q)) {
                 return 1;
             }
@@ -387,77 +374,53 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
     }
 }
 
-static int walk_sub(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
-                    Query *q)
-{
-    return walk_level(g, L, r, ta, tb, q, 0);
-}
-
-static int query(const Grid *g, const Ray *r, Query *q)
+/* Answer query Q (range and kind set), trying primitive HINT first (any
+ * value; one that is not a primitive is skipped). */
+static int query(const Grid *g, const Ray *r, uint32_t hint, Query *q)
 {
     uint32_t p;
-    double t;
-    q->wide = use_double(g, r);
+    double m = v3_maxabs(r->o);
+    q->wide = g->float_unsafe || m > GRID_FLOAT_MAX;
     q->found = 0;
+    if (hint < g->nprim && take(g, r, hint, q)) return 1;
     if (g->brute) {
-        for (p = 0; p < g->nprim; p++) {
-            if (!test_prim(g, r, p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t))
-                continue;
-            if (q->any) {
-                q->best.prim = p;
-                return 1;
-            }
-            if (!q->found || t < q->best.t || precedes(g, p, q->best.prim)) {
-                q->best.t = t;
-                q->best.prim = p;
-                q->found = 1;
-            }
-        }
+        for (p = 0; p < g->nprim; p++)
+            if (take(g, r, p, q)) return 1;
         return q->found;
     }
     if (g->ncells == 0) return 0;
     memset(q->mailbox, 0xff, sizeof q->mailbox);
+    if (hint < g->nprim) q->mailbox[hint % MAILBOX] = hint;
     /* Float hit distances are off by a few ulps of the coordinates
      * involved: walks reach this far beyond their range. */
-    q->slack = (v3_maxabs(r->o) + g->maxabs) * (1.0 / 262144.0);   /* 2^-18 */
+    q->slack = (m + g->maxabs) * GRID_ULPS;
     return walk_level(g, &g->top, r, q->tmin - q->slack, q->tmax + q->slack, q, 1) || q->found;
 }
 
 int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
 {
     Query q;
-#ifdef GRID_COUNT
-    cnt_queries[0]++;
-#endif
     q.tmin = tmin;
     q.tmax = tmax;
     q.any = 0;
-    if (!query(g, r, &q)) return 0;
+    if (!query(g, r, UINT32_MAX, &q)) return 0;
     *h = q.best;
     return 1;
 }
 
 int grid_any(const Grid *g, const Ray *r, double tmin, double tmax)
 {
-    Query q;
-#ifdef GRID_COUNT
-    cnt_queries[1]++;
-#endif
-    q.tmin = tmin;
-    q.tmax = tmax;
-    q.any = 1;
-    return query(g, r, &q);
+    uint32_t none = UINT32_MAX;
+    return grid_any_hint(g, r, tmin, tmax, &none);
 }
 
 int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_t *hint)
 {
     Query q;
-    double t;
-    if (*hint < g->nprim && test_prim(g, r, *hint, tmin, tmax, 0, use_double(g, r), &t)) return 1;
     q.tmin = tmin;
     q.tmax = tmax;
     q.any = 1;
-    if (!query(g, r, &q)) return 0;
+    if (!query(g, r, *hint, &q)) return 0;
     *hint = q.best.prim;
     return 1;
 }
@@ -550,11 +513,6 @@ static size_t level_cells(const GridLevel *L)
     return (size_t)L->n[0] * (size_t)L->n[1] * (size_t)L->n[2];
 }
 
-static inline size_t cell_at(const GridLevel *L, int x, int y, int z)
-{
-    return L->first + ((size_t)z * (size_t)L->n[1] + (size_t)y) * (size_t)L->n[0] + (size_t)x;
-}
-
 /* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L its
  * bounds overlap: counting adds one to start[cell], scattering stores P at
  * --start[cell]. With START NULL only the number of cells is returned. */
@@ -637,16 +595,16 @@ static void sub_level(const Grid *g, const GridLevel *top, size_t c, double marg
     choose_resolution(L, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
 }
 
-/* Sub-grids in the top cells holding more than g->dense primitives: their
+/* Sub-grids in the top cells holding more than DENSE primitives: their
  * cells and references are appended to the top level's arrays. */
-static int build_subgrids(Grid *g, double margin)
+static int build_subgrids(Grid *g, double margin, uint32_t dense)
 {
     size_t ntop = g->ncells, c, total_cells = ntop;
     uint64_t total_refs = g->nrefs;
     uint32_t s, *start, *prims;
     for (c = 0; c < ntop; c++) {
         g->cell_sub[c] = -1;
-        if (g->cell_start[c + 1] - g->cell_start[c] > g->dense) g->nsub++;
+        if (g->cell_start[c + 1] - g->cell_start[c] > dense) g->nsub++;
     }
     if (g->nsub == 0) return 0;
     g->sub = mem_alloc(g->nsub * sizeof *g->sub);
@@ -654,7 +612,7 @@ static int build_subgrids(Grid *g, double margin)
     for (c = 0, s = 0; c < ntop; c++) {
         const uint32_t *p, *end;
         GridLevel *L;
-        if (g->cell_start[c + 1] - g->cell_start[c] <= g->dense) continue;
+        if (g->cell_start[c + 1] - g->cell_start[c] <= dense) continue;
         L = &g->sub[s];
         sub_level(g, &g->top, c, margin, L);
         L->first = (uint32_t)total_cells;
@@ -705,6 +663,7 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     size_t c;
     uint64_t nrefs = 0;
     double margin;
+    uint32_t dense;
     int k;
     memset(g, 0, sizeof *g);
     g->sc = sc;
@@ -746,13 +705,14 @@ int grid_build(Grid *g, const Scene *sc, int brute)
         g->top.lo[k] -= pad;
         g->top.hi[k] += pad;
     }
+    g->float_unsafe = g->maxabs > GRID_FLOAT_MAX || g->maxabs < GRID_FLOAT_MIN;
     if (brute) return 0;
     {
         int surface = looks_like_surfaces(g);
         double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
                                 : GRID_VOLUME_LAMBDA * g->nprim;
         if (surface < 0) goto nomem;
-        g->dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
+        dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
     }
     g->ncells = level_cells(&g->top);
@@ -762,7 +722,7 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
     /* The margin keeps a primitive in every cell its float hit points can
      * fall in: hit points are off by ulps of the coordinates. */
-    margin = g->maxabs * (1.0 / 262144.0);
+    margin = g->maxabs * GRID_ULPS;
     for (p = 0; p < g->nprim; p++) {
         nrefs += place(g, &g->top, p, margin, g->cell_start, NULL, 0);
         if (nrefs > UINT32_MAX) goto nomem;
@@ -774,7 +734,7 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     g->cell_prims = mem_alloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
     if (g->cell_prims == NULL) goto nomem;
     for (p = g->nprim; p-- > 0;) place(g, &g->top, p, margin, g->cell_start, g->cell_prims, 1);
-    if (build_subgrids(g, margin) != 0) goto nomem;
+    if (build_subgrids(g, margin, dense) != 0) goto nomem;
     return 0;
 nomem:
     grid_free(g);

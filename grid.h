@@ -1,5 +1,5 @@
-/* grid.h - the uniform grid over a Scene's spheres and triangles, and the
- * two queries the shading needs: nearest hit and any hit (SPEC §6, §8). */
+/* grid.h - the two-level uniform grid over a Scene's spheres and triangles,
+ * and the two queries the shading needs: nearest hit and any hit (SPEC §6, §8). */
 #ifndef GRID_H
 #define GRID_H
 
@@ -45,9 +45,9 @@ typedef struct Grid {
     double    *sph;             /* 4 per sphere: centre, radius squared */
     int        brute;           /* no cells: every query tests everything */
     double     maxabs;          /* largest |coordinate| of the bounds */
+    int        float_unsafe;    /* maxabs outside the float tests' range */
     GridLevel  top;
     GridLevel *sub;             /* sub-grids of the dense top cells */
-    uint32_t   dense;           /* more primitives in a top cell: a sub-grid */
     uint32_t   nsub;
     int32_t   *cell_sub;        /* per top cell: its sub-grid, or -1 */
     uint32_t  *cell_start;      /* top cells, then each sub-grid's; + 1 */

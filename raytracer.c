@@ -397,19 +397,5 @@ int main(int argc, char **argv)
         if (s > status) status = s;
     }
     if (pool_up) pool_stop(&pool);
-#ifdef GRID_COUNT
-    {
-        extern unsigned long long cnt_cells[2], cnt_tests[2], cnt_queries[2], cnt_steps[2], cnt_walks[2];
-        int k;
-        double cost = 0;
-        for (k = 0; k < 2; k++) {
-            fprintf(stderr, "%s: queries %llu steps/q %.2f walks/q %.2f visits/q %.2f tests/q %.2f\n", k ? "any" : "nearest",
-                    cnt_queries[k], (double)cnt_steps[k] / cnt_queries[k], (double)cnt_walks[k] / cnt_queries[k],
-                    (double)cnt_cells[k] / cnt_queries[k], (double)cnt_tests[k] / cnt_queries[k]);
-            cost += 10.0 * cnt_steps[k] + 60.0 * cnt_walks[k] + 35.0 * cnt_tests[k] + 60.0 * cnt_queries[k];
-        }
-        fprintf(stderr, "cost %.3f Gcycles\n", cost * 1e-9);
-    }
-#endif
     return status;
 }
