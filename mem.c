@@ -1,8 +1,8 @@
-/* mem.c - big buffers: own mappings with a huge-page hint on Linux, plain
- * malloc elsewhere. Each block starts with a header saying which. */
+/* mem.c - big buffers: own mappings, populated, with a huge-page hint on
+ * Linux; plain malloc elsewhere. Each block starts with a header saying
+ * which. */
 #if defined(__linux__)
-#define _DEFAULT_SOURCE        /* MAP_ANONYMOUS, MADV_HUGEPAGE, mremap */
-#define _GNU_SOURCE
+#define _GNU_SOURCE            /* mremap; MAP_ANONYMOUS, MADV_* */
 #endif
 #include "mem.h"
 

@@ -144,7 +144,8 @@ static inline int is_control(const char *s)
     return (c < 0x20 && c != '\t' && c != '\n' && c != '\0') || c == 0x7f;
 }
 
-/* "X: control character '\x0c' where WHAT was expected"; NULL if S is fine */
+/* "X: control character '\x0c' where WHAT was expected", for a byte S
+ * that is_control; returns -1 */
 static int control_error(Lexer *lx, char entry, const char *what, const char *s)
 {
     if (*s == '\r')
@@ -259,18 +260,13 @@ static inline const char *scan_number(const char *s, int in_vector, double *out,
     for (; is_digit(*q) && nd < 19; q++, nd++) m = m * 10 + (unsigned)(*q - '0');
     if (*q == '.')
         for (q++; is_digit(*q) && nd < 19; q++, nd++, nf++) m = m * 10 + (unsigned)(*q - '0');
-    if (nd > 0 && !is_digit(*q) && *q != 'e' && *q != 'E' && ends_field(*q, in_vector)) {
-        if (m == 0) {
-            *overflow = 0;
-            *out = neg ? -0.0 : 0.0;
-            return q;
-        }
-        if (m <= (UINT64_C(1) << 53) && nf <= 22) {
-            double v = (double)m / pow10_exact[nf];
-            *overflow = 0;
-            *out = neg ? -v : v;
-            return q;
-        }
+    /* a field end is no digit and no exponent; nf <= nd <= 19 <= 22; m == 0
+     * gives a zero of the right sign */
+    if (nd > 0 && ends_field(*q, in_vector) && m <= (UINT64_C(1) << 53)) {
+        double v = (double)m / pow10_exact[nf];
+        *overflow = 0;
+        *out = neg ? -v : v;
+        return q;
     }
     return scan_number_full(s, in_vector, out, overflow);
 }
@@ -760,18 +756,12 @@ static void parse_lines(Lexer *lx, Builder *b)
             skip_comment(lx);
         else if (*p == '\r' && p[1] != '\n')
             error_at(lx, lx->line, "lone carriage return (lines end in LF or CRLF)");
-        else if (*p != '\n' && *p != '\r' && *p != '\0') {
-            if ((unsigned char)*p < 0x20 || *p == 0x7f)
-                error_at(lx, lx->line, "control character '\\x%02x' in the line",
-                         (unsigned char)*p);
-            else
-                parse_entry(lx, b);
-        }
-        if (*lx->p == '\n') {                 /* where a parsed entry stops */
-            p = lx->p + 1;
-            continue;
-        }
-        nl = memchr(lx->p, '\n', (size_t)(lx->end - lx->p));
+        else if (is_control(p))
+            error_at(lx, lx->line, "control character '\\x%02x' in the line", (unsigned char)*p);
+        else if (*p != '\n' && *p != '\r' && *p != '\0')
+            parse_entry(lx, b);
+        /* a line read to its end stops at its LF: no search */
+        nl = *lx->p == '\n' ? lx->p : memchr(lx->p, '\n', (size_t)(lx->end - lx->p));
         p = nl ? nl + 1 : lx->end;
     }
 }
@@ -839,27 +829,52 @@ static uint32_t find_material(const Material *mat, uint32_t n, int32_t index)
     return lo < n && mat[lo].index == index ? lo : UINT32_MAX;
 }
 
+/* Material slots by index: a lookup table when the indices are dense
+ * enough (its size is then bounded by the number of M entries, so by the
+ * file size), else binary search in the sorted materials. */
+typedef struct MatIndex {
+    const Scene *sc;
+    uint32_t    *table;         /* slot of index mat[0].index + i, or UINT32_MAX */
+    uint32_t     span;
+} MatIndex;
+
+static void mat_index_init(MatIndex *mi, const Scene *sc)
+{
+    uint32_t i;
+    mi->sc = sc;
+    mi->table = NULL;
+    mi->span = 0;
+    if (sc->nmat > 0) {
+        int64_t range = (int64_t)sc->mat[sc->nmat - 1].index - sc->mat[0].index + 1;
+        if (range <= 4 * (int64_t)sc->nmat + 4096 &&
+            (mi->table = mem_alloc((size_t)range * sizeof *mi->table)) != NULL) {
+            mi->span = (uint32_t)range;
+            memset(mi->table, 0xff, (size_t)range * sizeof *mi->table);
+            for (i = 0; i < sc->nmat; i++)
+                mi->table[(uint32_t)(sc->mat[i].index - sc->mat[0].index)] = i;
+        }
+    }
+}
+
+/* slot of material INDEX, or UINT32_MAX */
+static uint32_t slot_of(const MatIndex *mi, int32_t index)
+{
+    if (mi->table != NULL) {
+        uint32_t off = (uint32_t)index - (uint32_t)mi->sc->mat[0].index;   /* wraps past span */
+        return off < mi->span ? mi->table[off] : UINT32_MAX;
+    }
+    return find_material(mi->sc->mat, mi->sc->nmat, index);
+}
+
 /* slot of each raw material index in RAW[0..N), written back if WRITE;
- * returns how many have no M entry. TABLE, when not NULL, holds the slot of
- * each index from sc->mat[0].index on, SPAN of them (UINT32_MAX: none). */
-static uint32_t map_materials(const Scene *sc, const uint32_t *table, uint32_t span,
-                              uint32_t *raw, uint32_t n, int write)
+ * returns how many have no M entry */
+static uint32_t map_materials(const MatIndex *mi, uint32_t *raw, uint32_t n, int write)
 {
     uint32_t i, slot = UINT32_MAX, nbad = 0;
     int32_t last = 0;
-    if (table != NULL) {
-        uint32_t base = (uint32_t)sc->mat[0].index;
-        for (i = 0; i < n; i++) {
-            uint32_t off = raw[i] - base;       /* wraps: below base is past span */
-            slot = off < span ? table[off] : UINT32_MAX;
-            if (slot == UINT32_MAX) nbad++;
-            else if (write) raw[i] = slot;
-        }
-        return nbad;
-    }
     for (i = 0; i < n; i++) {
         int32_t idx = (int32_t)raw[i];
-        if (i == 0 || idx != last) slot = find_material(sc->mat, sc->nmat, idx);
+        if (i == 0 || idx != last) slot = slot_of(mi, idx);
         last = idx;
         if (slot == UINT32_MAX) nbad++;
         else if (write) raw[i] = slot;
@@ -876,38 +891,26 @@ static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
     uint32_t isph = 0, itri = 0;
     unsigned long line = 0;
     const char *p;
-    uint32_t *table = NULL, span = 0, i;
-    /* a lookup table when the indices are dense enough (its size is bounded
-     * by the number of M entries, so by the file size); else binary search */
-    if (sc->nmat > 0) {
-        int64_t range = (int64_t)sc->mat[sc->nmat - 1].index - sc->mat[0].index + 1;
-        if (range <= 4 * (int64_t)sc->nmat + 4096 &&
-            (table = mem_alloc((size_t)range * sizeof *table)) != NULL) {
-            span = (uint32_t)range;
-            memset(table, 0xff, (size_t)range * sizeof *table);
-            for (i = 0; i < sc->nmat; i++)
-                table[(uint32_t)(sc->mat[i].index - sc->mat[0].index)] = i;
-        }
-    }
-    if (map_materials(sc, table, span, sc->sph_mat, sc->nsph, 0) +
-        map_materials(sc, table, span, sc->tri_mat, sc->ntri, 0) == 0) {
-        map_materials(sc, table, span, sc->sph_mat, sc->nsph, 1);
-        map_materials(sc, table, span, sc->tri_mat, sc->ntri, 1);
-        mem_free(table);
+    MatIndex mi;
+    mat_index_init(&mi, sc);
+    if (map_materials(&mi, sc->sph_mat, sc->nsph, 0) + map_materials(&mi, sc->tri_mat, sc->ntri, 0) == 0) {
+        map_materials(&mi, sc->sph_mat, sc->nsph, 1);
+        map_materials(&mi, sc->tri_mat, sc->ntri, 1);
+        mem_free(mi.table);
         return;
     }
-    mem_free(table);
     for (p = lx->p; p < lx->end;) {
         const char *nl = memchr(p, '\n', (size_t)(lx->end - p));
         line++;
         while (is_blank(*p)) p++;
         if (*p == 'S' || *p == 'T') {
             int32_t raw = (int32_t)(*p == 'S' ? sc->sph_mat[isph++] : sc->tri_mat[itri++]);
-            if (find_material(sc->mat, sc->nmat, raw) == UINT32_MAX)
+            if (slot_of(&mi, raw) == UINT32_MAX)
                 add_issue(is, line, "%c: material %ld is not defined (no M entry)", *p, (long)raw);
         }
         p = nl ? nl + 1 : lx->end;
     }
+    mem_free(mi.table);
 }
 
 static void check_duplicates(Scene *sc, Builder *b, Issues *is, int cameras, IndexLine *il)
@@ -997,7 +1000,7 @@ static int check_scene(Lexer *lx, Builder *b)
 /* the file                                                            */
 
 /* The scene text with a '\0' after it: BUF[LEN] == '\0'. MAPPED is the size
- * of the mapping when the file is mapped, 0 when BUF is malloc'd. */
+ * of the mapping when the file is mapped, 0 when BUF is from mem_alloc. */
 typedef struct Text {
     char  *buf;
     size_t len, mapped;

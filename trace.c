@@ -30,7 +30,7 @@ typedef struct Tracer {
     const Scene *sc;
     const Grid  *g;
     uint64_t     rays;
-    uint32_t     hint[TRACE_HINTS];   /* last blocker of light j, for j < TRACE_HINTS */
+    uint32_t     hint[TRACE_HINTS];   /* last blocker of light j, in slot j % TRACE_HINTS */
 } Tracer;
 
 /* A hit ready for shading. */
@@ -144,6 +144,7 @@ static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *
 {
     const Scene *sc = tr->sc;
     Vec3 L = v3(0, 0, 0), po = v3_madd(s->p, nf, s->eps), view = v3_scale(d, -1);
+    Vec3 kd = v3_load(m->diffuse), ks = v3_load(m->specular);
     uint32_t j;
     for (j = 0; j < sc->nlight; j++) {
         const Light *lt = &sc->light[j];
@@ -159,18 +160,17 @@ static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *
             Ray shadow;
             ray_init(&shadow, po, v3_scale(sv, 1.0 / sd));
             tr->rays++;
-            if (j < TRACE_HINTS ? grid_any_hint(tr->g, &shadow, 0, sd * SHADOW_END, &tr->hint[j])
-                                : grid_any(tr->g, &shadow, 0, sd * SHADOW_END))
+            if (grid_any_hint(tr->g, &shadow, 0, sd * SHADOW_END, &tr->hint[j % TRACE_HINTS]))
                 continue;
         }
         E = v3_scale(v3_load(lt->intensity), 1.0 / (4 * VEC_PI * r2));
-        L = v3_add(L, v3_scale(v3_mul(v3_load(m->diffuse), E), ndl));
+        L = v3_add(L, v3_scale(v3_mul(kd, E), ndl));
         if (m->specular_on) {
             Vec3 hv = v3_norm(v3_add(l, view));
             double ndh = v3_dot(nf, hv);
             if (ndh < 0) ndh = 0;
             if (ndh > 1) ndh = 1;                 /* rounding; pow must not blow up */
-            L = v3_add(L, v3_scale(v3_mul(v3_load(m->specular), E), spec_pow(ndh, m->spec_exp)));
+            L = v3_add(L, v3_scale(v3_mul(ks, E), spec_pow(ndh, m->spec_exp)));
         }
     }
     return L;
@@ -181,13 +181,13 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
     const Scene *sc = tr->sc;
     const Material *m = &sc->mat[s->mat];
     Vec3 d = ray->d, L, t;
-    double dn = v3_dot(d, s->n);
+    double dn = v3_dot(d, s->n), dnf = dn < 0 ? dn : -dn;    /* d . nf, exactly */
     Vec3 nf = dn < 0 ? s->n : v3_scale(s->n, -1);
     if (dn < 0 || !m->transparent) {          /* entering, or opaque */
         L = v3_add(v3_mul(v3_load(m->ambient), v3_load(sc->ambient)),
                    direct_light(tr, m, s, d, nf));
         if (k < sc->max_depth && m->reflective) {
-            Vec3 rd = v3_norm(v3_madd(d, nf, -2 * v3_dot(d, nf)));
+            Vec3 rd = v3_norm(v3_madd(d, nf, -2 * dnf));
             Vec3 c = trace_ray(tr, v3_madd(s->p, nf, s->eps), rd, k + 1, level + 1);
             L = v3_add(L, v3_mul(v3_load(m->reflection), c));
         }
@@ -204,7 +204,9 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
 }
 
 /* §5: the nearest hit whose depth along the view axis is in [near, far];
- * a hit in front of the near plane is skipped and the ray goes on. */
+ * a hit in front of the near plane is skipped and the ray goes on, past at
+ * most MAX_RECASTS of them (then the background, as for a miss). */
+#define MAX_RECASTS 64
 static Vec3 primary(Tracer *tr, const View *view, Vec3 d)
 {
     const Camera *c = view->cam;
@@ -216,7 +218,7 @@ static Vec3 primary(Tracer *tr, const View *view, Vec3 d)
     int iter;
     ray_init(&ray, view->e, d);
     tr->rays++;                                  /* re-casts count once */
-    for (iter = 0; iter < 64; iter++) {
+    for (iter = 0; iter < MAX_RECASTS; iter++) {
         double depth;
         if (!grid_nearest(tr->g, &ray, tlo, thi, &h)) break;
         surface_at(tr, &ray, &h, &s);
@@ -231,15 +233,21 @@ static Vec3 primary(Tracer *tr, const View *view, Vec3 d)
     return v3_load(tr->sc->background);
 }
 
+static void tracer_init(Tracer *tr, const Scene *sc, const Grid *g)
+{
+    uint32_t n = sc->nlight < TRACE_HINTS ? sc->nlight : TRACE_HINTS;
+    tr->sc = sc;
+    tr->g = g;
+    tr->rays = 0;
+    memset(tr->hint, 0xff, n * sizeof tr->hint[0]);     /* no blocker yet */
+}
+
 Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
                  uint64_t *rays)
 {
     Tracer tr;
     Vec3 L;
-    tr.sc = sc;
-    tr.g = g;
-    tr.rays = 0;
-    memset(tr.hint, 0xff, sizeof tr.hint);
+    tracer_init(&tr, sc, g);
     L = primary(&tr, view, view_ray(view, i, j));
     *rays += tr.rays;
     return L;
@@ -250,10 +258,7 @@ void trace_rows(const Scene *sc, const Grid *g, const View *view, int y0, int y1
 {
     Tracer tr;
     int i, j;
-    tr.sc = sc;
-    tr.g = g;
-    tr.rays = 0;
-    memset(tr.hint, 0xff, sizeof tr.hint);
+    tracer_init(&tr, sc, g);
     for (j = y0; j < y1; j++) {
         for (i = 0; i < view->width; i++) {
             Vec3 L = primary(&tr, view, view_ray(view, i, j));

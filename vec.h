@@ -36,6 +36,9 @@ static inline double v3_maxabs(Vec3 a)
     if (fabs(a.z) > m) m = fabs(a.z);
     return m;
 }
+/* a / s component by component; not a * (1 / s), which is inf for a
+ * subnormal s */
+static inline Vec3 v3_div(Vec3 a, double s) { return v3(a.x / s, a.y / s, a.z / s); }
 /* Length without overflow or underflow: scene values reach 1e18, so squares
  * reach 1e36 and products of two such vectors 1e72 - still finite in double,
  * but a cross product of cross products is not; rescale outside a safe band. */
@@ -45,7 +48,7 @@ static inline double v3_len(Vec3 a)
     if (l2 > 1e-280 && l2 < 1e280) return sqrt(l2);
     m = v3_maxabs(a);
     if (!(m > 0) || !isfinite(m)) return m;
-    a = v3(a.x / m, a.y / m, a.z / m);      /* not * (1 / m): inf for subnormal m */
+    a = v3_div(a, m);
     return m * sqrt(v3_dot(a, a));
 }
 /* Unit vector along a; (0 0 0) for a zero or non-finite a. */
@@ -55,7 +58,7 @@ static inline Vec3 v3_norm(Vec3 a)
     if (l2 > 1e-280 && l2 < 1e280) return v3_scale(a, 1.0 / sqrt(l2));
     m = v3_maxabs(a);
     if (!(m > 0) || !isfinite(m)) return v3(0, 0, 0);
-    a = v3(a.x / m, a.y / m, a.z / m);
+    a = v3_div(a, m);
     return v3_scale(a, 1.0 / sqrt(v3_dot(a, a)));
 }
 
