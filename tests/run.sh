@@ -382,7 +382,9 @@ awk 'BEGIN { print "G 4 4 0 (0 0 0) (100 100 100)"; print "C 0 (0 0 0) (0 0 -1) 
 "$RT" -o "$F" "$F/materials.txt" 2>"$TMP/stderr"
 rc=$?
 solid_ppm 4 4 100 50 50 >"$F/want.ppm"
-check "a million materials: the last one used" [ $rc -eq 0 ] && cmp -s "$F/materials_0.ppm" "$F/want.ppm"
+cmp -s "$F/materials_0.ppm" "$F/want.ppm"
+same=$?
+check "a million materials: the last one used" [ $rc -eq 0 -a $same -eq 0 ]
 awk 'BEGIN { print "G 1 1 0 (7 7 7) (0 0 0)"
              for (i = 0; i < 20000; i++) printf "C %d (0 0 0) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n", i }' >"$F/cameras.txt"
 O=$(fresh cams)
@@ -410,8 +412,10 @@ if [ -z "$SKIP_ULIMIT_V" ]; then
     O=$(fresh fault-out)
     (ulimit -v 400000 && "$RT" -j 64 -o "$O" "$S1" 2>"$TMP/stderr")
     rc=$?
+    cmp -s "$O/p01_single_sphere_0.ppm" "$REF/p01_single_sphere_0.ppm"
+    same=$?
     check "-j 64 with too little memory for 64 thread stacks: fewer threads, same bytes" \
-        [ $rc -eq 0 ] && cmp -s "$O/p01_single_sphere_0.ppm" "$REF/p01_single_sphere_0.ppm"
+        [ $rc -eq 0 -a $same -eq 0 ]
 fi
 
 echo "$npass passed, $nfail failed"
