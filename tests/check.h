@@ -4,6 +4,7 @@
 #ifndef CHECK_H
 #define CHECK_H
 
+#include <stdint.h>
 #include <stdio.h>
 
 static int nfail, ncheck;
@@ -16,6 +17,17 @@ static int check_summary(void)
 {
     printf("%d checks, %d failed\n", ncheck, nfail);
     return nfail != 0;
+}
+
+/* the unit tests' random numbers (xorshift64, Marsaglia 2003): the same
+ * sequence on every machine */
+static uint64_t xorshift(uint64_t *s)
+{
+    uint64_t x = *s;
+    x ^= x << 13;
+    x ^= x >> 7;
+    x ^= x << 17;
+    return *s = x;
 }
 
 #endif

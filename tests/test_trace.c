@@ -13,8 +13,6 @@
 #include "vec.h"
 #include "check.h"
 
-#define PI 3.14159265358979323846
-
 /* ------------------------------------------------------------------ */
 /* helpers                                                             */
 
@@ -56,15 +54,6 @@ static int load(Scene *sc, const char *text)
     return rc;
 }
 
-static uint64_t xorshift(uint64_t *s)
-{
-    uint64_t x = *s;
-    x ^= x << 13;
-    x ^= x >> 7;
-    x ^= x << 17;
-    return *s = x;
-}
-
 /* uniform in [0, 1) */
 static double unif(uint64_t *s)
 {
@@ -81,13 +70,8 @@ static Vec3 rand_dir(uint64_t *s)
     for (;;) {
         Vec3 v = v3(range(s, -1, 1), range(s, -1, 1), range(s, -1, 1));
         double l2 = v3_dot(v, v);
-        if (l2 > 1e-4 && l2 <= 1) return v3_scale(v, 1 / sqrt(l2));
+        if (l2 > 1e-4 && l2 <= 1) return v3_norm(v);
     }
-}
-
-static Vec3 unit(Vec3 v)
-{
-    return v3_scale(v, 1 / sqrt(v3_dot(v, v)));
 }
 
 static Vec3 tri_vertex(const Scene *sc, uint32_t t, int k)
@@ -154,7 +138,7 @@ static void test_sphere(void)
     for (k = 0; k < 20000; k++) {
         Vec3 o = v3(range(&st, -10, 10), range(&st, -10, 10), range(&st, -10, 10));
         Vec3 cc = v3(range(&st, -10, 10), range(&st, -10, 10), range(&st, -10, 10));
-        Vec3 d = k % 2 ? unit(v3_sub(v3_madd(cc, rand_dir(&st), range(&st, 0, 3)), o)) : rand_dir(&st);
+        Vec3 d = k % 2 ? v3_norm(v3_sub(v3_madd(cc, rand_dir(&st), range(&st, 0, 3)), o)) : rand_dir(&st);
         double rad = range(&st, 0.1, 3), tc, dist;
         Vec3 oc = v3_sub(cc, o);
         int hit;
@@ -198,7 +182,7 @@ static void test_triangle(void)
     ray_init(&r, v3(0, 0, 0), v3(0, 0, 1));
     CHECK(grid_triangle_test(&r, tri, &t) == 1 && t == -5);
     /* misses */
-    ray_init(&r, v3(0, 0, 0), unit(v3(1, 0, -1)));
+    ray_init(&r, v3(0, 0, 0), v3_norm(v3(1, 0, -1)));
     CHECK(grid_triangle_test(&r, tri, &t) == 0);
     ray_init(&r, v3(1.5, 1.5, 0), v3(0, 0, -1));
     CHECK(grid_triangle_test(&r, tri, &t) == 0);
@@ -238,9 +222,9 @@ static void test_triangle(void)
     for (k = 0; k < 5000; k++) {
         Vec3 o = v3(range(&st, -3, 3), range(&st, -3, 3), range(&st, -3, 3));
         Vec3 p = v3(range(&st, 0, 2), (k % 2 ? 1 : -1) * range(&st, 1e-4, 1e-2), -5);
-        ray_init(&r, o, unit(v3_sub(p, o)));
+        ray_init(&r, o, v3_norm(v3_sub(p, o)));
         hits += grid_triangle_test(&r, flat, &t);
-        ray_init(&r, o, unit(v3_sub(v3(1, 1, -5), o)));
+        ray_init(&r, o, v3_norm(v3_sub(v3(1, 1, -5), o)));
         hits += grid_triangle_test(&r, point, &t);
     }
     CHECK(hits == 0);
@@ -263,10 +247,10 @@ static void test_triangle(void)
             a = v3(v[0], v[1], v[2]); b = v3(v[3], v[4], v[5]); c = v3(v[6], v[7], v[8]);
             n = v3_cross(v3_sub(b, a), v3_sub(c, a));
             if (v3_len(n) < 1) continue;             /* skip slivers */
-            n = unit(n);
+            n = v3_norm(n);
             p = v3_add(a, v3_add(v3_scale(v3_sub(b, a), s1), v3_scale(v3_sub(c, a), s2)));
             o = v3(range(&st, -8, 8), range(&st, -8, 8), range(&st, -8, 8));
-            d = unit(v3_sub(p, o));
+            d = v3_norm(v3_sub(p, o));
             if (fabs(v3_dot(d, n)) < 0.05) continue;   /* skip grazing angles */
             ray_init(&r, o, d);
             if (!grid_triangle_test(&r, v, &t) || !grid_triangle_test(&r, w, &t2)) {
@@ -296,7 +280,7 @@ static void subdivide(Buf *b, Vec3 c, double rad, Vec3 p, Vec3 q, Vec3 s, int le
         bprintf(b, "T (%.17g %.17g %.17g) (%.17g %.17g %.17g) (%.17g %.17g %.17g) 0\n",
                 x.x, x.y, x.z, y.x, y.y, y.z, z.x, z.y, z.z);
     } else {
-        Vec3 pq = unit(v3_add(p, q)), qs = unit(v3_add(q, s)), sp = unit(v3_add(s, p));
+        Vec3 pq = v3_norm(v3_add(p, q)), qs = v3_norm(v3_add(q, s)), sp = v3_norm(v3_add(s, p));
         subdivide(b, c, rad, p, pq, sp, level - 1);
         subdivide(b, c, rad, pq, q, qs, level - 1);
         subdivide(b, c, rad, sp, qs, s, level - 1);
@@ -389,9 +373,9 @@ static void watertight_sphere(void)
                 Vec3 in = v3_madd(c, rand_dir(&st), range(&st, 0, 0.5 * rad));
                 Vec3 out = v3_add(v3_madd(c, v3_sub(p, c), 3),
                                   v3_scale(rand_dir(&st), range(&st, 0, 0.2)));
-                nmiss += !hits_mesh(&g, &bf, in, unit(v3_sub(p, in)), &shown);
-                nmiss += !hits_mesh(&g, &bf, c, unit(v3_sub(p, c)), &shown);
-                nmiss += !hits_mesh(&g, &bf, out, unit(v3_sub(p, out)), &shown);
+                nmiss += !hits_mesh(&g, &bf, in, v3_norm(v3_sub(p, in)), &shown);
+                nmiss += !hits_mesh(&g, &bf, c, v3_norm(v3_sub(p, c)), &shown);
+                nmiss += !hits_mesh(&g, &bf, out, v3_norm(v3_sub(p, out)), &shown);
                 nray += 3;
             }
         }
@@ -461,7 +445,7 @@ static void watertight_cube(void)
             Vec3 p = v3_madd(a, v3_sub(z, a), j == 0 ? 0 : unif(&st));
             Vec3 in = v3(range(&st, lo + 0.1, lo + size - 0.1), range(&st, lo + 0.1, lo + size - 0.1),
                          range(&st, lo + 0.1, lo + size - 0.1));
-            nmiss += !hits_mesh(&g, &bf, in, unit(v3_sub(p, in)), &shown);
+            nmiss += !hits_mesh(&g, &bf, in, v3_norm(v3_sub(p, in)), &shown);
         }
     CHECK(nmiss == 0);
     grid_free(&g);
@@ -584,7 +568,7 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
         if (mode < 4) {                  /* at a point of a primitive */
             d = v3_sub(point_on(&sc, (uint32_t)(xorshift(&st) % nprim), &st), o);
             if (v3_maxabs(d) == 0) d = v3(1, 0, 0);
-            d = unit(d);
+            d = v3_norm(d);
         } else if (mode < 6) {
             d = rand_dir(&st);
         } else {                         /* along an axis, or in a coordinate plane */
@@ -592,7 +576,7 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
             d = rand_dir(&st);
             if (mode == 6) d = v3(a == 0 ? (d.x < 0 ? -1 : 1) : 0, a == 1 ? (d.y < 0 ? -1 : 1) : 0,
                                   a == 2 ? (d.z < 0 ? -1 : 1) : 0);
-            else d = unit(v3(a == 0 ? 0 : d.x, a == 1 ? 0 : d.y, a == 2 ? 0 : d.z));
+            else d = v3_norm(v3(a == 0 ? 0 : d.x, a == 1 ? 0 : d.y, a == 2 ? 0 : d.z));
         }
         if (xorshift(&st) % 2) tmin = range(&st, 0, 20) * scale;
         if (xorshift(&st) % 2) tmax = tmin + range(&st, 0, 40) * scale;
@@ -787,7 +771,7 @@ static void test_shading(void)
     snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
              "M 0 (0.1 0.2 0.3) (0.5 0.25 1) (0 0 0) 10 (0 0 0) 1 (1 1 1)\n"
              "L (0 4 0) (1000 2000 3000)\n");
-    E = 1 / (4 * PI * 16);
+    E = 1 / (4 * VEC_PI * 16);
     CHECK(render1(text, &L, &rays) && vclose(L, 1 + 0.5 * 1000 * E, 2 + 0.25 * 2000 * E, 3 + 3000 * E));
     CHECK(rays == 2);
     /* two such lights add up; each costs a shadow ray */
@@ -795,7 +779,7 @@ static void test_shading(void)
              "M 0 (0.1 0.2 0.3) (0.5 0.25 1) (0 0 0) 10 (0 0 0) 1 (1 1 1)\n"
              "L (0 4 0) (1000 2000 3000)\nL (0 2 0) (100 0 0)\n");
     CHECK(render1(text, &L, &rays) &&
-          vclose(L, 1 + 0.5 * 1000 * E + 0.5 * 100 / (4 * PI * 4), 2 + 0.25 * 2000 * E, 3 + 3000 * E));
+          vclose(L, 1 + 0.5 * 1000 * E + 0.5 * 100 / (4 * VEC_PI * 4), 2 + 0.25 * 2000 * E, 3 + 3000 * E));
     CHECK(rays == 3);
     /* a light below the floor: no contribution and no shadow ray */
     snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
@@ -812,7 +796,7 @@ static void test_shading(void)
     CHECK(rays == 2);
 
     /* specular: light at (3 4 0), r = 5, n.l = 0.8, (n.h)^2 = 0.9 */
-    E = 1000 / (4 * PI * 25);
+    E = 1000 / (4 * VEC_PI * 25);
     snprintf(text, sizeof text, "G 1 1 0 (7 8 9) (10 10 10)\n" FLOOR_CAM FLOOR
              "M 0 (0.1 0.2 0.3) (0.2 0.2 0.2) (0.5 1 2) 0 (0 0 0) 1 (1 1 1)\n"
              "L (3 4 0) (1000 1000 1000)\n");
@@ -829,8 +813,8 @@ static void test_shading(void)
              "L (3 4 0) (1000 1000 1000)\n");
     E *= pow(0.9, 5);
     CHECK(render1(text, &L, &rays) &&
-          vclose(L, 1 + 1000 / (4 * PI * 25) * 0.16 + E * 0.5, 2 + 1000 / (4 * PI * 25) * 0.16 + E,
-                 3 + 1000 / (4 * PI * 25) * 0.16 + E * 2));
+          vclose(L, 1 + 1000 / (4 * VEC_PI * 25) * 0.16 + E * 0.5, 2 + 1000 / (4 * VEC_PI * 25) * 0.16 + E,
+                 3 + 1000 / (4 * VEC_PI * 25) * 0.16 + E * 2));
 
     /* reflection: the reflected ray goes up and meets the background */
     snprintf(text, sizeof text, "G 1 1 1 (8 16 32) (10 10 10)\n" FLOOR_CAM FLOOR
