@@ -515,7 +515,7 @@ static size_t level_cells(const GridLevel *L)
 
 /* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L its
  * bounds overlap: counting adds one to start[cell], scattering stores P at
- * --start[cell]. With START NULL only the number of cells is returned. */
+ * --start[cell]. Returns the number of cells. */
 static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, double margin,
                       uint32_t *start, uint32_t *prims, int fill)
 {
@@ -523,7 +523,7 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, double marg
     int c0[3], c1[3], x, y, z;
     prim_bounds(g, p, lo, hi);
     if (!box_cells(L, lo, hi, margin, c0, c1)) return 0;
-    for (z = c0[2]; start != NULL && z <= c1[2]; z++)
+    for (z = c0[2]; z <= c1[2]; z++)
         for (y = c0[1]; y <= c1[1]; y++)
             for (x = c0[0]; x <= c1[0]; x++) {
                 size_t c = cell_at(L, x, y, z);
@@ -599,58 +599,55 @@ static void sub_level(const Grid *g, const GridLevel *top, size_t c, double marg
  * cells and references are appended to the top level's arrays. */
 static int build_subgrids(Grid *g, double margin, uint32_t dense)
 {
-    size_t ntop = g->ncells, c, total_cells = ntop;
+    size_t ntop = g->ncells, c, i, total_cells = ntop;
     uint64_t total_refs = g->nrefs;
     uint32_t s, *start, *prims;
     for (c = 0; c < ntop; c++) {
         g->cell_sub[c] = -1;
-        if (g->cell_start[c + 1] - g->cell_start[c] > dense) g->nsub++;
+        if (g->cell_start[c + 1] - g->cell_start[c] > dense) g->cell_sub[c] = (int32_t)g->nsub++;
     }
     if (g->nsub == 0) return 0;
     g->sub = mem_alloc(g->nsub * sizeof *g->sub);
     if (g->sub == NULL) return -1;
-    for (c = 0, s = 0; c < ntop; c++) {
-        const uint32_t *p, *end;
+    /* the sub-grids' cells follow the top level's, in top-cell order */
+    for (c = 0; c < ntop; c++) {
         GridLevel *L;
-        if (g->cell_start[c + 1] - g->cell_start[c] <= dense) continue;
-        L = &g->sub[s];
+        if (g->cell_sub[c] < 0) continue;
+        L = &g->sub[g->cell_sub[c]];
         sub_level(g, &g->top, c, margin, L);
         L->first = (uint32_t)total_cells;
         total_cells += level_cells(L);
         if (total_cells >= UINT32_MAX) return -1;
-        for (p = g->cell_prims + g->cell_start[c], end = g->cell_prims + g->cell_start[c + 1]; p < end; p++)
-            total_refs += place(g, L, *p, margin, NULL, NULL, 0);
-        if (total_refs > UINT32_MAX) return -1;
-        g->cell_sub[c] = (int32_t)s++;
     }
     start = mem_realloc(g->cell_start, (total_cells + 1) * sizeof *start);
     if (start == NULL) return -1;
     g->cell_start = start;
+    /* As for the top level: count each sub-grid's cells (after start[ntop],
+     * the top level's end), turn the counts into ends, then scatter each
+     * top cell's list backwards so that each cell stays ascending. The
+     * last top cell ends at g->nrefs: start[ntop] is the first sub-cell's
+     * meanwhile. */
+    memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);
+    for (c = 0; c < ntop; c++) {
+        const uint32_t *p, *end;
+        if (g->cell_sub[c] < 0) continue;
+        end = g->cell_prims + (c + 1 < ntop ? start[c + 1] : g->nrefs);
+        for (p = g->cell_prims + start[c]; p < end; p++) {
+            total_refs += place(g, &g->sub[g->cell_sub[c]], *p, margin, start, NULL, 0);
+            if (total_refs > UINT32_MAX) return -1;
+        }
+    }
+    for (i = ntop + 1; i < total_cells; i++) start[i] += start[i - 1];
+    start[total_cells] = start[total_cells - 1];
     prims = mem_realloc(g->cell_prims, (size_t)total_refs * sizeof *prims);
     if (prims == NULL) return -1;
     g->cell_prims = prims;
-    memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);  /* start[ntop]: top's end */
-    /* Each sub-grid as the top level: count its cells, turn the counts into
-     * ends (after the previous sub-grid's end), scatter its top cell's list
-     * backwards so that each cell stays ascending. */
     for (c = 0; c < ntop; c++) {
-        const GridLevel *L;
-        const uint32_t *q, *p, *end;
-        size_t first, i, n;
-        uint32_t base;
-        if (g->cell_sub[c] < 0) continue;
-        L = &g->sub[g->cell_sub[c]];
-        first = L->first;
-        n = level_cells(L);
-        base = start[first];
-        start[first] = 0;
+        const uint32_t *p, *q;
+        if ((s = (uint32_t)g->cell_sub[c]) == UINT32_MAX) continue;
         p = prims + start[c];
-        end = prims + start[c + 1];
-        for (q = p; q < end; q++) place(g, L, *q, margin, start, NULL, 0);
-        start[first] += base;
-        for (i = 1; i < n; i++) start[first + i] += start[first + i - 1];
-        start[first + n] = start[first + n - 1];     /* the next one's base */
-        for (q = end; q-- > p;) place(g, L, *q, margin, start, prims, 1);
+        for (q = prims + (c + 1 < ntop ? start[c + 1] : g->nrefs); q-- > p;)
+            place(g, &g->sub[s], *q, margin, start, prims, 1);
     }
     g->ncells = total_cells;
     g->nrefs = (size_t)total_refs;
