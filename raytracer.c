@@ -232,22 +232,30 @@ static int pool_start(Pool *pl, int n)
     pthread_attr_t attr;
     int k, err = 0;
     memset(pl, 0, sizeof *pl);
-    if (pthread_mutex_init(&pl->lock, NULL) != 0) return -1;
-    if (pthread_cond_init(&pl->wake, NULL) != 0 || pthread_cond_init(&pl->idle, NULL) != 0 ||
-        pthread_attr_init(&attr) != 0)
-        return -1;
+    if ((err = pthread_attr_init(&attr)) != 0) goto none;
     pthread_attr_setstacksize(&attr, WORKER_STACK);
+    if ((err = pthread_mutex_init(&pl->lock, NULL)) != 0) goto attr;
+    if ((err = pthread_cond_init(&pl->wake, NULL)) != 0) goto lock;
+    if ((err = pthread_cond_init(&pl->idle, NULL)) != 0) goto wake;
     for (k = 0; k < n; k++) {
         err = pthread_create(&pl->tid[k], &attr, worker, pl);
         if (err != 0) break;                /* fewer threads will do */
         pl->nthreads++;
     }
-    pthread_attr_destroy(&attr);
-    if (pl->nthreads == 0) {
-        errno = err;
-        return -1;
+    if (pl->nthreads > 0) {
+        pthread_attr_destroy(&attr);
+        return 0;
     }
-    return 0;
+    pthread_cond_destroy(&pl->idle);        /* none started: undo it all */
+wake:
+    pthread_cond_destroy(&pl->wake);
+lock:
+    pthread_mutex_destroy(&pl->lock);
+attr:
+    pthread_attr_destroy(&attr);
+none:
+    errno = err;
+    return -1;
 }
 
 static void pool_stop(Pool *pl)
