@@ -321,8 +321,10 @@ HOT int clip(const double lo[3], const double hi[3], const Ray *r, double *ta, d
  * when the query is answered: an any hit, or a nearest hit that precedes
  * the far wall of its cell by the slack, so no later cell can hold a nearer
  * one. */
-static int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta,
-                      double tb, Query *q, int subs)
+/* (inline: the top-level walk is then inlined into query; as a call,
+ * shadow-ray-bound scenes ran 5% slower) */
+static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta,
+                             double tb, Query *q, int subs)
 {
     double t0 = ta, t1 = tb, tx, ty, tz;
     Axis x, y, z;
