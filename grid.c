@@ -5,6 +5,7 @@
 
 #include <errno.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -434,9 +435,10 @@ static void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
 {
     int k;
     if (p < g->ntri) {
+        /* compared in float: the same answers, widened exactly */
         const float *v = g->sc->tri_v + 9 * (size_t)p;
         for (k = 0; k < 3; k++) {
-            double a = v[k], b = v[3 + k], c = v[6 + k];
+            const float a = v[k], b = v[3 + k], c = v[6 + k];
             lo[k] = a < b ? (a < c ? a : c) : (b < c ? b : c);
             hi[k] = a > b ? (a > c ? a : c) : (b > c ? b : c);
         }
@@ -564,6 +566,90 @@ static int looks_like_surfaces(const Grid *g)
     return touched * 2 < n;
 }
 
+/* The build's loops over primitives and over top cells are split into
+ * parts, one thread each. A part writes only its own counters, or cells
+ * no other part touches, and the parts' results are joined in part order,
+ * so the grid is the same bit for bit for any number of threads. */
+#define GRID_BUILD_THREADS  8
+#define GRID_BUILD_MIN      16384       /* fewer primitives: one part */
+
+typedef struct Part {
+    Grid     *g;
+    double    margin;
+    uint32_t  p0, p1;       /* primitives [p0, p1) */
+    size_t    c0, c1;       /* top cells [c0, c1) */
+    uint32_t *start;        /* top level: this part's counts, then cursors */
+    double    lo[3], hi[3]; /* bounds of its primitives */
+    uint64_t  refs;         /* references it counted */
+} Part;
+
+typedef struct Job {
+    void (*fn)(Part *);
+    Part *part;
+} Job;
+
+static void *job_main(void *arg)
+{
+    Job *j = arg;
+    j->fn(j->part);
+    return NULL;
+}
+
+/* FN on parts 0 .. N-1: part 0 on this thread, the others on threads of
+ * their own; a part whose thread cannot start runs here afterwards. */
+static void run_parts(void (*fn)(Part *), Part *part, int n)
+{
+    pthread_t tid[GRID_BUILD_THREADS];
+    Job job[GRID_BUILD_THREADS];
+    int started[GRID_BUILD_THREADS], k;
+    for (k = 1; k < n; k++) {
+        job[k].fn = fn;
+        job[k].part = &part[k];
+        started[k] = pthread_create(&tid[k], NULL, job_main, &job[k]) == 0;
+    }
+    fn(&part[0]);
+    for (k = 1; k < n; k++) {
+        if (started[k]) pthread_join(tid[k], NULL);
+        else fn(&part[k]);
+    }
+}
+
+static void part_bounds(Part *pt)
+{
+    uint32_t p;
+    int k;
+    for (k = 0; k < 3; k++) {
+        pt->lo[k] = INFINITY;
+        pt->hi[k] = -INFINITY;
+    }
+    for (p = pt->p0; p < pt->p1; p++) {
+        double lo[3], hi[3];
+        prim_bounds(pt->g, p, lo, hi);
+        for (k = 0; k < 3; k++) {
+            if (lo[k] < pt->lo[k]) pt->lo[k] = lo[k];
+            if (hi[k] > pt->hi[k]) pt->hi[k] = hi[k];
+        }
+    }
+}
+
+/* counts into the part's own array; stops past UINT32_MAX references,
+ * which fails the build */
+static void part_count_top(Part *pt)
+{
+    uint32_t p;
+    pt->refs = 0;
+    for (p = pt->p0; p < pt->p1 && pt->refs <= UINT32_MAX; p++)
+        pt->refs += place(pt->g, &pt->g->top, p, pt->margin, pt->start, NULL, 0);
+}
+
+/* backwards, so that each cell's share of the part stays ascending */
+static void part_scatter_top(Part *pt)
+{
+    uint32_t p;
+    for (p = pt->p1; p-- > pt->p0;)
+        place(pt->g, &pt->g->top, p, pt->margin, pt->start, pt->g->cell_prims, 1);
+}
+
 /* A dense top cell's sub-grid: the cell's box shrunk to its primitives. */
 static void sub_level(const Grid *g, const GridLevel *top, size_t c, double margin,
                       GridLevel *L)
@@ -597,13 +683,71 @@ static void sub_level(const Grid *g, const GridLevel *top, size_t c, double marg
     choose_resolution(L, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
 }
 
+static void part_sub_levels(Part *pt)
+{
+    Grid *g = pt->g;
+    size_t c;
+    for (c = pt->c0; c < pt->c1; c++)
+        if (g->cell_sub[c] >= 0) sub_level(g, &g->top, c, pt->margin, &g->sub[g->cell_sub[c]]);
+}
+
+/* The references of top cell C, [*p, *end). The top level's end is read
+ * from nrefs: while the sub-grids are made, cell_start[ntop] is the first
+ * sub-grid cell's counter. */
+static void top_refs(const Grid *g, size_t c, size_t ntop, const uint32_t **p, const uint32_t **end)
+{
+    *p = g->cell_prims + g->cell_start[c];
+    *end = g->cell_prims + (c + 1 < ntop ? g->cell_start[c + 1] : g->nrefs);
+}
+
+static void part_count_subs(Part *pt)
+{
+    Grid *g = pt->g;
+    size_t c, ntop = level_cells(&g->top);
+    pt->refs = 0;
+    for (c = pt->c0; c < pt->c1 && pt->refs <= UINT32_MAX; c++) {
+        const uint32_t *p, *end;
+        if (g->cell_sub[c] < 0) continue;
+        for (top_refs(g, c, ntop, &p, &end); p < end; p++)
+            pt->refs += place(g, &g->sub[g->cell_sub[c]], *p, pt->margin, g->cell_start, NULL, 0);
+    }
+}
+
+static void part_scatter_subs(Part *pt)
+{
+    Grid *g = pt->g;
+    size_t c, ntop = level_cells(&g->top);
+    for (c = pt->c0; c < pt->c1; c++) {
+        const uint32_t *p, *q;
+        if (g->cell_sub[c] < 0) continue;
+        for (top_refs(g, c, ntop, &p, &q); q-- > p;)
+            place(g, &g->sub[g->cell_sub[c]], *q, pt->margin, g->cell_start, g->cell_prims, 1);
+    }
+}
+
+/* Top cells split into N parts of about equal references. */
+static void split_cells(const Grid *g, Part *part, int n)
+{
+    size_t c = 0;
+    int k;
+    for (k = 0; k < n; k++) {
+        uint64_t want = g->nrefs * (uint64_t)(k + 1) / (uint64_t)n;
+        part[k].c0 = c;
+        if (k + 1 == n) c = g->ncells;
+        else
+            while (c < g->ncells && g->cell_start[c] < want) c++;
+        part[k].c1 = c;
+    }
+}
+
 /* Sub-grids in the top cells holding more than DENSE primitives: their
  * cells and references are appended to the top level's arrays. */
-static int build_subgrids(Grid *g, double margin, uint32_t dense)
+static int build_subgrids(Grid *g, Part *part, int nparts, uint32_t dense)
 {
     size_t ntop = g->ncells, c, i, total_cells = ntop;
     uint64_t total_refs = g->nrefs;
-    uint32_t s, *start, *prims;
+    uint32_t *start, *prims;
+    int k;
     for (c = 0; c < ntop; c++) {
         g->cell_sub[c] = -1;
         if (g->cell_start[c + 1] - g->cell_start[c] > dense) g->cell_sub[c] = (int32_t)g->nsub++;
@@ -611,14 +755,12 @@ static int build_subgrids(Grid *g, double margin, uint32_t dense)
     if (g->nsub == 0) return 0;
     g->sub = mem_alloc(g->nsub * sizeof *g->sub);
     if (g->sub == NULL) return -1;
+    split_cells(g, part, nparts);
+    run_parts(part_sub_levels, part, nparts);
     /* the sub-grids' cells follow the top level's, in top-cell order */
-    for (c = 0; c < ntop; c++) {
-        GridLevel *L;
-        if (g->cell_sub[c] < 0) continue;
-        L = &g->sub[g->cell_sub[c]];
-        sub_level(g, &g->top, c, margin, L);
-        L->first = (uint32_t)total_cells;
-        total_cells += level_cells(L);
+    for (i = 0; i < g->nsub; i++) {
+        g->sub[i].first = (uint32_t)total_cells;
+        total_cells += level_cells(&g->sub[i]);
         if (total_cells >= UINT32_MAX) return -1;
     }
     start = mem_realloc(g->cell_start, (total_cells + 1) * sizeof *start);
@@ -626,45 +768,71 @@ static int build_subgrids(Grid *g, double margin, uint32_t dense)
     g->cell_start = start;
     /* As for the top level: count each sub-grid's cells (after start[ntop],
      * the top level's end), turn the counts into ends, then scatter each
-     * top cell's list backwards so that each cell stays ascending. The
-     * last top cell ends at g->nrefs: start[ntop] is the first sub-cell's
-     * meanwhile. */
+     * top cell's list backwards so that each cell stays ascending. */
     memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);
-    for (c = 0; c < ntop; c++) {
-        const uint32_t *p, *end;
-        if (g->cell_sub[c] < 0) continue;
-        end = g->cell_prims + (c + 1 < ntop ? start[c + 1] : g->nrefs);
-        for (p = g->cell_prims + start[c]; p < end; p++) {
-            total_refs += place(g, &g->sub[g->cell_sub[c]], *p, margin, start, NULL, 0);
-            if (total_refs > UINT32_MAX) return -1;
-        }
-    }
+    run_parts(part_count_subs, part, nparts);
+    for (k = 0; k < nparts; k++) total_refs += part[k].refs;
+    if (total_refs > UINT32_MAX) return -1;
     for (i = ntop + 1; i < total_cells; i++) start[i] += start[i - 1];
     start[total_cells] = start[total_cells - 1];
     prims = mem_realloc(g->cell_prims, (size_t)total_refs * sizeof *prims);
     if (prims == NULL) return -1;
     g->cell_prims = prims;
-    for (c = 0; c < ntop; c++) {
-        const uint32_t *p, *q;
-        if ((s = (uint32_t)g->cell_sub[c]) == UINT32_MAX) continue;
-        p = prims + start[c];
-        for (q = prims + (c + 1 < ntop ? start[c + 1] : g->nrefs); q-- > p;)
-            place(g, &g->sub[s], *q, margin, start, prims, 1);
-    }
+    run_parts(part_scatter_subs, part, nparts);
     g->ncells = total_cells;
     g->nrefs = (size_t)total_refs;
     return 0;
 }
 
-int grid_build(Grid *g, const Scene *sc, int brute)
+/* Count every primitive into the top level, part by part, then turn the
+ * counts into each part's cursors: cell c holds part 0's primitives, then
+ * part 1's, and so on, each part's ascending. */
+static int build_top(Grid *g, Part *part, int nparts)
 {
-    uint32_t p, s;
+    uint64_t run = 0;
     size_t c;
-    uint64_t nrefs = 0;
-    double margin;
-    uint32_t dense;
     int k;
+    part[0].start = g->cell_start;
+    for (k = 1; k < nparts; k++) {
+        part[k].start = mem_alloc(g->ncells * sizeof *part[k].start);
+        if (part[k].start == NULL) return -1;
+        memset(part[k].start, 0, g->ncells * sizeof *part[k].start);
+    }
+    memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
+    run_parts(part_count_top, part, nparts);
+    for (k = 0; k < nparts; k++) run += part[k].refs;
+    if (run > UINT32_MAX) return -1;
+    g->nrefs = (size_t)run;
+    run = 0;
+    for (c = 0; c < g->ncells; c++) {
+        uint32_t pos;
+        for (k = 0; k < nparts; k++) run += part[k].start[c];
+        pos = (uint32_t)run;
+        for (k = nparts; k-- > 0;) {
+            uint32_t n = part[k].start[c];
+            part[k].start[c] = pos;
+            pos -= n;
+        }
+    }
+    g->cell_start[g->ncells] = (uint32_t)run;
+    g->cell_prims = mem_alloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
+    if (g->cell_prims == NULL) return -1;
+    run_parts(part_scatter_top, part, nparts);
+    for (k = 1; k < nparts; k++) {
+        mem_free(part[k].start);
+        part[k].start = NULL;
+    }
+    return 0;
+}
+
+int grid_build(Grid *g, const Scene *sc, int brute, int threads)
+{
+    Part part[GRID_BUILD_THREADS];
+    uint32_t s;
+    uint32_t dense;
+    int k, nparts = 1, ok = 0;
     memset(g, 0, sizeof *g);
+    memset(part, 0, sizeof part);
     g->sc = sc;
     g->ntri = sc->ntri;
     g->brute = brute;
@@ -674,7 +842,7 @@ int grid_build(Grid *g, const Scene *sc, int brute)
     }
     g->nprim = sc->ntri + sc->nsph;
     g->sph = mem_alloc((sc->nsph ? sc->nsph : 1) * 4 * sizeof *g->sph);
-    if (g->sph == NULL) goto nomem;
+    if (g->sph == NULL) goto done;
     for (s = 0; s < sc->nsph; s++) {
         g->sph[4 * (size_t)s] = sc->sph_x[s];
         g->sph[4 * (size_t)s + 1] = sc->sph_y[s];
@@ -682,16 +850,21 @@ int grid_build(Grid *g, const Scene *sc, int brute)
         g->sph[4 * (size_t)s + 3] = sc->sph_r[s] * sc->sph_r[s];
     }
     if (g->nprim == 0) return 0;
-    for (k = 0; k < 3; k++) {
-        g->top.lo[k] = INFINITY;
-        g->top.hi[k] = -INFINITY;
+    nparts = threads < 1 || g->nprim < GRID_BUILD_MIN ? 1
+           : threads > GRID_BUILD_THREADS ? GRID_BUILD_THREADS : threads;
+    for (k = 0; k < nparts; k++) {
+        part[k].g = g;
+        part[k].p0 = (uint32_t)((uint64_t)g->nprim * (uint64_t)k / (uint64_t)nparts);
+        part[k].p1 = (uint32_t)((uint64_t)g->nprim * (uint64_t)(k + 1) / (uint64_t)nparts);
     }
-    for (p = 0; p < g->nprim; p++) {
-        double lo[3], hi[3];
-        prim_bounds(g, p, lo, hi);
-        for (k = 0; k < 3; k++) {
-            if (lo[k] < g->top.lo[k]) g->top.lo[k] = lo[k];
-            if (hi[k] > g->top.hi[k]) g->top.hi[k] = hi[k];
+    run_parts(part_bounds, part, nparts);
+    for (k = 0; k < 3; k++) {
+        int i;
+        g->top.lo[k] = part[0].lo[k];
+        g->top.hi[k] = part[0].hi[k];
+        for (i = 1; i < nparts; i++) {
+            if (part[i].lo[k] < g->top.lo[k]) g->top.lo[k] = part[i].lo[k];
+            if (part[i].hi[k] > g->top.hi[k]) g->top.hi[k] = part[i].hi[k];
         }
     }
     for (k = 0; k < 3; k++) {
@@ -710,32 +883,21 @@ int grid_build(Grid *g, const Scene *sc, int brute)
         int surface = looks_like_surfaces(g);
         double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
                                 : GRID_VOLUME_LAMBDA * g->nprim;
-        if (surface < 0) goto nomem;
+        if (surface < 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
     }
     g->ncells = level_cells(&g->top);
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);
     g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
-    if (g->cell_start == NULL || g->cell_sub == NULL) goto nomem;
-    memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
+    if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
     /* The margin keeps a primitive in every cell its float hit points can
      * fall in: hit points are off by ulps of the coordinates. */
-    margin = g->maxabs * GRID_ULPS;
-    for (p = 0; p < g->nprim; p++) {
-        nrefs += place(g, &g->top, p, margin, g->cell_start, NULL, 0);
-        if (nrefs > UINT32_MAX) goto nomem;
-    }
-    g->nrefs = (size_t)nrefs;
-    /* cell_start[c] = end of cell c; the scatter counts it down to the
-     * start, walking primitives backwards so each cell stays ascending */
-    for (c = 1; c <= g->ncells; c++) g->cell_start[c] += g->cell_start[c - 1];
-    g->cell_prims = mem_alloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
-    if (g->cell_prims == NULL) goto nomem;
-    for (p = g->nprim; p-- > 0;) place(g, &g->top, p, margin, g->cell_start, g->cell_prims, 1);
-    if (build_subgrids(g, margin, dense) != 0) goto nomem;
-    return 0;
-nomem:
+    for (k = 0; k < nparts; k++) part[k].margin = g->maxabs * GRID_ULPS;
+    ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0;
+done:
+    for (k = 1; k < nparts; k++) mem_free(part[k].start);
+    if (ok) return 0;
     grid_free(g);
     errno = ENOMEM;
     return -1;

@@ -55,10 +55,11 @@ typedef struct Grid {
     size_t     ncells, nrefs;   /* all levels */
 } Grid;
 
-/* Build the grid over SC, which must outlive it and not change. BRUTE makes
- * a grid without cells whose queries test every primitive (for tests).
+/* Build the grid over SC, which must outlive it and not change, on up to
+ * THREADS threads (the grid does not depend on how many). BRUTE makes a
+ * grid without cells whose queries test every primitive (for tests).
  * Returns 0, or -1 with errno set (ENOMEM) and *g zeroed. */
-int  grid_build(Grid *g, const Scene *sc, int brute);
+int  grid_build(Grid *g, const Scene *sc, int brute, int threads);
 void grid_free(Grid *g);            /* safe on a zeroed Grid */
 
 /* Nearest hit with tmin < t < tmax: 1 and *h, or 0. Of hits at the same t

@@ -324,7 +324,7 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
     int progress = !opt->quiet && isatty(STDERR_FILENO);
     if (scene_load(&sc, path, stderr, opt->quiet) != 0) return EXIT_FAIL;
     t1 = now();
-    if (grid_build(&g, &sc, opt->brute) != 0) {
+    if (grid_build(&g, &sc, opt->brute, opt->threads) != 0) {
         fprintf(stderr, "%s: error: cannot build the grid: %s\n", path, strerror(errno));
         scene_free(&sc);
         return EXIT_FAIL;

@@ -362,7 +362,7 @@ static void watertight_sphere(void)
     sphere_mesh(&b, c, rad, 3);
     CHECK(load(&sc, b.s) == 0 && sc.ntri == 512);
     free(b.s);
-    CHECK(grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
     for (t = 0; t < sc.ntri; t++)
         for (e = 0; e < 3; e++) {
             Vec3 a = tri_vertex(&sc, t, e), z = tri_vertex(&sc, t, (e + 1) % 3);
@@ -414,7 +414,7 @@ static void watertight_cube(void)
     cube_mesh(&b, lo, size, n);
     CHECK(load(&sc, b.s) == 0 && sc.ntri == 6 * 64 * 2);
     free(b.s);
-    CHECK(grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
     /* axis-parallel rays exactly through the grid lines and their crossings
      * (shared edges and vertices, edge functions exactly zero) */
     for (axis = 0; axis < 3; axis++)
@@ -551,7 +551,7 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
         scene_free(&sc);
         return;
     }
-    CHECK(grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
     CHECK(g.ncells > 1);
     hint = UINT32_MAX;
     for (k = 0; k < 4000; k++) {
@@ -636,6 +636,68 @@ static void test_grid_vs_brute(void)
 }
 
 /* ------------------------------------------------------------------ */
+/* the build on several threads                                        */
+
+/* the grids G and H hold the same cells and references, bit for bit */
+static int same_grid(const Grid *g, const Grid *h)
+{
+    if (g->ncells != h->ncells || g->nrefs != h->nrefs || g->nsub != h->nsub) return 0;
+    if (memcmp(&g->top, &h->top, sizeof g->top) != 0 || g->maxabs != h->maxabs) return 0;
+    if (memcmp(g->cell_start, h->cell_start, (g->ncells + 1) * sizeof *g->cell_start) != 0)
+        return 0;
+    if (memcmp(g->cell_prims, h->cell_prims, g->nrefs * sizeof *g->cell_prims) != 0) return 0;
+    return g->nsub == 0 || (memcmp(g->sub, h->sub, g->nsub * sizeof *g->sub) == 0 &&
+                            memcmp(g->cell_sub, h->cell_sub,
+                                   (size_t)g->top.n[0] * g->top.n[1] * g->top.n[2] * sizeof *g->cell_sub) == 0);
+}
+
+/* Scenes big enough for the build to be split (a surface: a sphere of
+ * 32768 triangles in a box; a volume: 20000 random small spheres and
+ * triangles): the grid built on 2, 3, 8 and 64 threads is the one built
+ * on 1. */
+static void test_parallel_build(void)
+{
+    Buf b = {NULL, 0, 0};
+    uint64_t st = 99;
+    int scene, k;
+    static const int threads[] = {2, 3, 8, 64};
+    for (scene = 0; scene < 2; scene++) {
+        Scene sc;
+        Grid one, many;
+        b.n = 0;
+        bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nC 0 (0 0 9) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n"
+                    "M 0 (1 0 0) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n");
+        if (scene == 0) {
+            sphere_mesh(&b, v3(0.5, -0.25, 0.125), 3, 6);
+            cube_mesh(&b, -5, 10, 1);
+        } else {
+            for (k = 0; k < 10000; k++) {
+                Vec3 c = v3(range(&st, -10, 10), range(&st, -10, 10), range(&st, -10, 10));
+                Vec3 p = v3_madd(c, rand_dir(&st), 0.3), q = v3_madd(c, rand_dir(&st), 0.3);
+                bprintf(&b, "S (%.9g %.9g %.9g) %.9g 0\n", c.x, c.y, c.z, range(&st, 0.05, 0.3));
+                tri_line(&b, c, p, q, 0);
+            }
+        }
+        if (load(&sc, b.s) != 0) {
+            CHECK(!"the big scene loads");
+            continue;
+        }
+        CHECK(sc.ntri + sc.nsph > 16384);
+        CHECK(grid_build(&one, &sc, 0, 1) == 0);
+        /* the surface has sub-grids, the volume none: both paths are split */
+        CHECK(scene == 0 ? one.nsub > 0 : one.nsub == 0);
+        for (k = 0; k < 4; k++) {
+            CHECK(grid_build(&many, &sc, 0, threads[k]) == 0);
+            CHECK(same_grid(&one, &many));
+            grid_free(&many);
+        }
+        grid_free(&one);
+        scene_free(&sc);
+    }
+    free(b.s);
+}
+
+/* ------------------------------------------------------------------ */
 /* §6 ties                                                             */
 
 /* nearest along -z from the origin, in the grid and brute force: prim */
@@ -659,7 +721,7 @@ static int tie_winner(const char *text, double want_t, uint32_t *winner)
         return 0;
     }
     free(b.s);
-    ok = grid_build(&g, &sc, 0) == 0 && grid_build(&bf, &sc, 1) == 0;
+    ok = grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0;
     ray_init(&r, v3(0, 0, 0), v3(0, 0, -1));
     ok = ok && grid_nearest(&g, &r, 0, INFINITY, &hg) && grid_nearest(&bf, &r, 0, INFINITY, &hb) &&
          hg.prim == hb.prim && hg.t == want_t && hb.t == want_t;
@@ -721,7 +783,7 @@ static int render1(const char *text, Vec3 *L, uint64_t *rays)
     Grid g;
     View view;
     if (load(&sc, text) != 0) return 0;
-    if (grid_build(&g, &sc, 0) != 0 || sc.ncam < 1) {
+    if (grid_build(&g, &sc, 0, 1) != 0 || sc.ncam < 1) {
         scene_free(&sc);
         return 0;
     }
@@ -849,6 +911,7 @@ int main(void)
     watertight_sphere();
     watertight_cube();
     test_grid_vs_brute();
+    test_parallel_build();
     test_ties();
     test_shading();
     return check_summary();
