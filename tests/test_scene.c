@@ -847,12 +847,63 @@ static void test_values(void)
     scene_free(&sc);
 }
 
+/* §4 NUL: the text ends at the start of the NUL's line, which is reported
+ * after the errors of the lines before it, wherever the NUL falls: in the
+ * first line (with and without a byte-order mark), near and across the
+ * 64 KB blocks the reader searches ahead, on the last byte. Line 7 is an
+ * error of its own. */
+static void test_nul(void)
+{
+    enum { LINES = 9000 };
+    static const size_t at[] = {0, 1, 30, 65535, 65536, 65537, 131071, 131072, 131073,
+                                150000, 0 /* the last byte, below */};
+    size_t cap = LINES * 40, len = 0, k;
+    char *text = malloc(cap), *diag = malloc(DIAG_CAP);
+    int bom, i;
+    if (text == NULL || diag == NULL) {
+        CHECK(!"memory for the NUL test");
+        free(text);
+        free(diag);
+        return;
+    }
+    for (bom = 0; bom < 2; bom++) {
+        len = 0;
+        if (bom) len += (size_t)sprintf(text, "\xef\xbb\xbf");
+        len += (size_t)sprintf(text + len, "G 4 3 1 (0 0 0) (0 0 0)\n"
+                               "M 0 (0 0 0) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n");
+        for (i = 3; i <= LINES; i++)
+            len += (size_t)sprintf(text + len, i == 7 ? "bogus\n" : "S (%d 0 0) 1 0%*s\n", i,
+                                   i % 37, "");
+        for (k = 0; k < sizeof at / sizeof at[0]; k++) {
+            size_t x = k + 1 == sizeof at / sizeof at[0] ? len - 1 : at[k] + 3 * (size_t)bom;
+            unsigned line = 1;
+            size_t j;
+            Scene sc;
+            int rc;
+            char keep = text[x];
+            for (j = 0; j < x; j++) line += text[j] == '\n';
+            text[x] = '\0';
+            rc = parse_len(&sc, text, len, 1, diag);
+            text[x] = keep;
+            if (line > 7)
+                CHECK(rc == -1 && diag_is(diag, 0, 7, "error") && diag_is(diag, 1, line, "error") &&
+                      strstr(diag, "NUL") != NULL && count_lines(diag) == 2);
+            else
+                CHECK(rc == -1 && diag_is(diag, 0, line, "error") && strstr(diag, "NUL") != NULL &&
+                      count_lines(diag) == 1);
+        }
+    }
+    free(text);
+    free(diag);
+}
+
 int main(void)
 {
     test_numbers();
     test_exactness();
     test_syntax();
     test_reporting();
+    test_nul();
     test_values();
     return check_summary();
 }
