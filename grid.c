@@ -330,7 +330,7 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
     double t0 = ta, t1 = tb, tx, ty, tz;
     Axis x, y, z;
     size_t cell;
-    if (!clip(L->lo, L->hi, r, &t0, &t1)) return 0;
+    if (subs && !clip(L->lo, L->hi, r, &t0, &t1)) return 0;     /* sub-grids: clipped below */
     axis_start(L, r, 0, r->o.x, r->d.x, t0, 1, &x);
     axis_start(L, r, 1, r->o.y, r->d.y, t0, L->n[0], &y);
     axis_start(L, r, 2, r->o.z, r->d.z, t0, (long)L->n[0] * L->n[1], &z);
@@ -349,8 +349,12 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
         if (g->cell_start[cell] != g->cell_start[cell + 1]) {
             int32_t s;
             if (subs && (s = g->cell_sub[cell]) >= 0) {
-                /* t0: where the walk entered this cell */
-                if (walk_level(g, &g->sub[s], r, t0 - q->slack, texit + q->slack, q, 0)) return 1;
+                /* t0: where the walk entered this cell. Most rays that
+                 * cross such a cell miss its sub-grid's box (shrunk to its
+                 * primitives): clipped here, before the walk is called. */
+                const GridLevel *S = &g->sub[s];
+                double s0 = t0 - q->slack, s1 = texit + q->slack;
+                if (clip(S->lo, S->hi, r, &s0, &s1) && walk_level(g, S, r, s0, s1, q, 0)) return 1;
             } else if (visit(g, r, cell, q)) {
                 return 1;
             }
