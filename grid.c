@@ -188,6 +188,10 @@ int grid_sphere_test(const Ray *r, Vec3 c, double radius, double tmin, double tm
 HOT int precedes(const Grid *g, uint32_t a, uint32_t b)
 {
     const uint32_t nt = g->ntri;
+    if (g->id != NULL) {
+        a = g->id[a];
+        b = g->id[b];
+    }
     if ((a < nt) == (b < nt)) return a < b;
     if (a >= nt) return g->sc->sph_order[a - nt] <= b;   /* sphere a, triangle b */
     return g->sc->sph_order[b - nt] > a;                 /* triangle a, sphere b */
@@ -200,7 +204,7 @@ HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, double tmin,
 {
     double t0, t1;
     if (p < g->ntri) {
-        const float *v = g->sc->tri_v + 9 * (size_t)p;
+        const float *v = g->tri_v + 9 * (size_t)p;
         if (wide) {
             if (!tri_test_d(r, v, &t0)) return 0;
         } else {
@@ -412,6 +416,7 @@ int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
     q.any = 0;
     if (!query(g, r, UINT32_MAX, &q)) return 0;
     *h = q.best;
+    if (g->id != NULL) h->prim = g->id[h->prim];
     return 1;
 }
 
@@ -440,7 +445,7 @@ static void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
     int k;
     if (p < g->ntri) {
         /* compared in float: the same answers, widened exactly */
-        const float *v = g->sc->tri_v + 9 * (size_t)p;
+        const float *v = g->tri_v + 9 * (size_t)p;
         for (k = 0; k < 3; k++) {
             const float a = v[k], b = v[3 + k], c = v[6 + k];
             lo[k] = a < b ? (a < c ? a : c) : (b < c ? b : c);
@@ -585,6 +590,8 @@ typedef struct Part {
     uint32_t *start;        /* top level: this part's counts, then cursors */
     double    lo[3], hi[3]; /* bounds of its primitives */
     uint64_t  refs;         /* references it counted */
+    uint64_t *key;          /* reorder: curve keys, then the sorted ones */
+    double   *sph;          /* reorder: the spheres in the new order */
 } Part;
 
 typedef struct Job {
@@ -829,6 +836,131 @@ static int build_top(Grid *g, Part *part, int nparts)
     return 0;
 }
 
+/* Clouds of primitives written in no order in space (random points, say)
+ * send each ray's tests all over memory. From GRID_SORT_MIN primitives up,
+ * a volume grid numbers its triangles, and its spheres, along a Z-order
+ * (Morton) curve through the centres of their boxes, and keeps its own
+ * copy of them in that order. (Surfaces are left in file order: meshes are
+ * written in an order that is near in space already, and the curve's was
+ * no better for them.) */
+#define GRID_SORT_MIN  65536
+#define GRID_SORT_BITS 10               /* per axis */
+
+/* the low 10 bits of X, two zero bits after each */
+static uint32_t spread3(uint32_t x)
+{
+    x &= 0x3ff;
+    x = (x | x << 16) & 0x030000ffu;
+    x = (x | x << 8) & 0x0300f00fu;
+    x = (x | x << 4) & 0x030c30c3u;
+    x = (x | x << 2) & 0x09249249u;
+    return x;
+}
+
+static uint32_t curve_key(const Grid *g, uint32_t p)
+{
+    const double top = (double)((1u << GRID_SORT_BITS) - 1);
+    double lo[3], hi[3];
+    uint32_t c[3];
+    int k;
+    prim_bounds(g, p, lo, hi);
+    for (k = 0; k < 3; k++) {
+        double x = ((lo[k] + hi[k]) * 0.5 - g->top.lo[k]) / (g->top.hi[k] - g->top.lo[k]) * top;
+        c[k] = x >= 1 ? (x < top ? (uint32_t)x : (uint32_t)top) : 0;    /* NaN: 0 */
+    }
+    return spread3(c[0]) | spread3(c[1]) << 1 | spread3(c[2]) << 2;
+}
+
+/* A[0..N) (key << 32 | number) in key order, equal keys in number order:
+ * least significant digit first, 3 passes of 10 bits. The result is in
+ * *A, which may have become the other buffer; -1 when out of memory. */
+static int sort_keys(uint64_t **a, size_t n)
+{
+    uint64_t *src = *a, *dst = mem_alloc((n ? n : 1) * sizeof *dst), *t;
+    size_t count[1u << GRID_SORT_BITS];
+    int pass;
+    if (dst == NULL) return -1;
+    for (pass = 0; pass < 3; pass++) {
+        const int shift = 32 + GRID_SORT_BITS * pass;
+        const uint64_t mask = (1u << GRID_SORT_BITS) - 1;
+        size_t i, sum = 0;
+        memset(count, 0, sizeof count);
+        for (i = 0; i < n; i++) count[src[i] >> shift & mask]++;
+        for (i = 0; i < sizeof count / sizeof count[0]; i++) {
+            size_t c = count[i];
+            count[i] = sum;
+            sum += c;
+        }
+        for (i = 0; i < n; i++) dst[count[src[i] >> shift & mask]++] = src[i];
+        t = src;
+        src = dst;
+        dst = t;
+    }
+    mem_free(dst);
+    *a = src;
+    return 0;
+}
+
+static void part_keys(Part *pt)
+{
+    uint32_t i;
+    for (i = pt->p0; i < pt->p1; i++) pt->key[i] = (uint64_t)curve_key(pt->g, i) << 32 | i;
+}
+
+/* the new order's triangles and spheres, from the sorted keys */
+static void part_gather(Part *pt)
+{
+    Grid *g = pt->g;
+    const uint32_t nt = g->ntri;
+    uint32_t i;
+    for (i = pt->p0; i < pt->p1; i++) {
+        uint32_t from = (uint32_t)pt->key[i];
+        g->id[i] = from;
+        if (i < nt)
+            memcpy(g->tri_own + 9 * (size_t)i, g->sc->tri_v + 9 * (size_t)from, 9 * sizeof *g->tri_own);
+        else
+            memcpy(pt->sph + 4 * (size_t)(i - nt), g->sph + 4 * (size_t)(from - nt), 4 * sizeof *pt->sph);
+    }
+}
+
+static int reorder(Grid *g, Part *part, int nparts)
+{
+    const uint32_t n = g->nprim, nt = g->ntri, ns = n - nt;
+    uint64_t *key = mem_alloc((size_t)n * sizeof *key), *tkey = NULL, *skey = NULL;
+    double *sph = NULL;
+    int k, rc = -1;
+    if (key == NULL) return -1;
+    for (k = 0; k < nparts; k++) part[k].key = key;
+    run_parts(part_keys, part, nparts);
+    /* triangles and spheres each among themselves: the spheres' numbers
+     * stay after the triangles' */
+    tkey = mem_alloc((nt ? (size_t)nt : 1) * sizeof *tkey);
+    skey = mem_alloc((ns ? (size_t)ns : 1) * sizeof *skey);
+    if (tkey == NULL || skey == NULL) goto out;
+    memcpy(tkey, key, (size_t)nt * sizeof *tkey);
+    memcpy(skey, key + nt, (size_t)ns * sizeof *skey);
+    if (sort_keys(&tkey, nt) != 0 || sort_keys(&skey, ns) != 0) goto out;
+    memcpy(key, tkey, (size_t)nt * sizeof *key);
+    memcpy(key + nt, skey, (size_t)ns * sizeof *key);
+    g->id = mem_alloc((size_t)n * sizeof *g->id);
+    g->tri_own = mem_alloc((nt ? (size_t)nt : 1) * 9 * sizeof *g->tri_own);
+    sph = mem_alloc((ns ? (size_t)ns : 1) * 4 * sizeof *sph);
+    if (g->id == NULL || g->tri_own == NULL || sph == NULL) goto out;
+    for (k = 0; k < nparts; k++) part[k].sph = sph;
+    run_parts(part_gather, part, nparts);
+    mem_free(g->sph);
+    g->sph = sph;
+    sph = NULL;
+    g->tri_v = g->tri_own;
+    rc = 0;
+out:
+    mem_free(sph);
+    mem_free(key);
+    mem_free(tkey);
+    mem_free(skey);
+    return rc;
+}
+
 int grid_build(Grid *g, const Scene *sc, int brute, int threads)
 {
     Part part[GRID_BUILD_THREADS];
@@ -839,6 +971,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     memset(part, 0, sizeof part);
     g->sc = sc;
     g->ntri = sc->ntri;
+    g->tri_v = sc->tri_v;
     g->brute = brute;
     if ((uint64_t)sc->ntri + sc->nsph > UINT32_MAX) {
         errno = ENOMEM;
@@ -888,6 +1021,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
         double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
                                 : GRID_VOLUME_LAMBDA * g->nprim;
         if (surface < 0) goto done;
+        if (!surface && g->nprim >= GRID_SORT_MIN && reorder(g, part, nparts) != 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
     }
@@ -910,6 +1044,8 @@ done:
 void grid_free(Grid *g)
 {
     mem_free(g->sph);
+    mem_free(g->tri_own);
+    mem_free(g->id);
     mem_free(g->sub);
     mem_free(g->cell_sub);
     mem_free(g->cell_start);

@@ -23,8 +23,8 @@ typedef struct Ray {
 
 void ray_init(Ray *r, Vec3 o, Vec3 d);
 
-/* A hit: t along the ray and the primitive, numbered triangles first
- * (0 .. ntri-1), then spheres (ntri + sphere index). */
+/* A hit: t along the ray and the primitive as the Scene numbers it,
+ * triangles first (0 .. ntri-1), then spheres (ntri + sphere index). */
 typedef struct Hit {
     double   t;
     uint32_t prim;
@@ -39,9 +39,16 @@ typedef struct GridLevel {
     uint32_t first;
 } GridLevel;
 
+/* The grid numbers its primitives as the Scene does (triangles, then
+ * spheres) or, for big clouds of primitives, in an order of its own that
+ * keeps neighbours in space near in memory: then ID maps its numbers to
+ * the Scene's, and it holds its own copy of the triangles. */
 typedef struct Grid {
     const Scene *sc;
     uint32_t   ntri, nprim;
+    const float *tri_v;         /* 9 per triangle: the Scene's, or tri_own */
+    float     *tri_own;
+    uint32_t  *id;              /* grid number -> Scene number, or NULL */
     double    *sph;             /* 4 per sphere: centre, radius squared */
     int        brute;           /* no cells: every query tests everything */
     double     maxabs;          /* largest |coordinate| of the bounds */
@@ -71,8 +78,9 @@ int  grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
 int  grid_any(const Grid *g, const Ray *r, double tmin, double tmax);
 
 /* The same answer, trying first the primitive *HINT (any value; one that
- * is not a primitive is skipped), which is set to the blocker found: shadow
- * rays to one light from nearby points tend to meet the same blocker. */
+ * is not a primitive is skipped), which is set to the blocker found, in the
+ * grid's numbering: shadow rays to one light from nearby points tend to
+ * meet the same blocker. */
 int  grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_t *hint);
 
 /* The single-precision triangle test alone (for the unit tests): 1 and *t

@@ -462,12 +462,15 @@ static void tri_line(Buf *b, Vec3 p, Vec3 q, Vec3 r, int mat)
             p.x, p.y, p.z, q.x, q.y, q.z, r.x, r.y, r.z, mat);
 }
 
-/* A random scene at SCALE (FLAT: every triangle in the plane z = 0): small
- * and large triangles and spheres, interleaved, some written twice (TWIN[p]:
- * the earlier copy of primitive p, or p). Returns the number of primitives. */
-static uint32_t random_scene(Buf *b, uint64_t *st, double scale, int flat, uint32_t *twin)
+/* A random scene of N entries at SCALE (FLAT: every triangle in the plane
+ * z = 0): small and large triangles and spheres, interleaved, some written
+ * twice (TWIN[p]: the earlier copy of primitive p, or p). Past 1000 entries
+ * the primitives are smaller and none large, so that a cloud of many stays
+ * a cloud. Returns the number of primitives. */
+static uint32_t random_scene(Buf *b, uint64_t *st, double scale, int flat, uint32_t *twin, int n)
 {
-    enum { NSMALL = 400 };
+    const int many = n > 1000;
+    const double size = many ? 0.15 : 1;
     uint32_t ntri = 0, nsph = 0, i;
     /* primitive numbers are only known once all triangles are counted:
      * remember (kind, index within kind) of each twin pair */
@@ -477,12 +480,12 @@ static uint32_t random_scene(Buf *b, uint64_t *st, double scale, int flat, uint3
     bprintf(b, "G 8 8 0 (0 0 0) (0 0 0)\nC 0 (0 0 100) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n");
     for (k = 0; k < 4; k++)
         bprintf(b, "M %d (0.1 0.1 0.1) (0.5 0.5 0.5) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n", k);
-    for (k = 0; k < NSMALL; k++) {
+    for (k = 0; k < n; k++) {
         int kind = (int)(xorshift(st) % 16);
         int dup = ntw < 64 && xorshift(st) % 12 == 0;
         Vec3 c = v3(range(st, -10, 10), range(st, -10, 10), flat ? 0 : range(st, -10, 10));
-        if (kind < 10 || (flat && kind < 13)) {          /* small triangle */
-            double s = range(st, 0.2, 2);
+        if (kind < 10 || (flat && kind < 13) || (many && kind == 10)) {     /* small triangle */
+            double s = range(st, 0.2, 2) * size;
             Vec3 p = v3_madd(c, rand_dir(st), s), q = v3_madd(c, rand_dir(st), s);
             Vec3 r = v3_madd(c, rand_dir(st), s);
             if (flat) p.z = q.z = r.z = 0;
@@ -501,7 +504,8 @@ static uint32_t random_scene(Buf *b, uint64_t *st, double scale, int flat, uint3
             tri_line(b, v3_scale(p, scale), v3_scale(q, scale), v3_scale(r, scale), k % 4);
             ntri++;
         } else {                                          /* sphere */
-            double rad = kind == 15 && xorshift(st) % 4 == 0 ? range(st, 3, 8) : range(st, 0.05, 1);
+            double rad = kind == 15 && !many && xorshift(st) % 4 == 0 ? range(st, 3, 8)
+                                                                      : range(st, 0.05, 1) * size;
             int n2 = dup ? 2 : 1, m;
             for (m = 0; m < n2; m++)
                 bprintf(b, "S (%.9g %.9g %.9g) %.9g %d\n", c.x * scale, c.y * scale, c.z * scale,
@@ -536,25 +540,33 @@ static Vec3 point_on(const Scene *sc, uint32_t p, uint64_t *st)
     return v3_madd(v3(sc->sph_x[p], sc->sph_y[p], sc->sph_z[p]), rand_dir(st), sc->sph_r[p]);
 }
 
-static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
+/* N entries (see random_scene), NRAYS rays; THREADS for the build */
+static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int nrays, int threads)
 {
     Buf b = {NULL, 0, 0};
     Scene sc;
     Grid g, bf;
     uint64_t st = seed;
-    uint32_t twin[1024], nprim, hint;
+    uint32_t *twin = malloc(2 * (size_t)n * sizeof *twin), nprim, hint;
     int k, nbad = 0, nany = 0, nlater = 0, nhit = 0, shown = 0;
-    nprim = random_scene(&b, &st, scale, flat, twin);
+    if (twin == NULL) {
+        CHECK(!"memory for the twins");
+        return;
+    }
+    nprim = random_scene(&b, &st, scale, flat, twin, n);
     CHECK(load(&sc, b.s) == 0 && sc.ntri + sc.nsph == nprim);
     free(b.s);
     if (sc.ntri + sc.nsph != nprim) {
         scene_free(&sc);
+        free(twin);
         return;
     }
-    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
+    CHECK(grid_build(&g, &sc, 0, threads) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
     CHECK(g.ncells > 1);
+    /* a cloud this big is numbered in an order of the grid's own */
+    CHECK(n > 65536 ? g.id != NULL : g.id == NULL);
     hint = UINT32_MAX;
-    for (k = 0; k < 4000; k++) {
+    for (k = 0; k < nrays; k++) {
         Vec3 o, d;
         double tmin = 0, tmax = INFINITY;
         Hit hg, hb;
@@ -619,20 +631,24 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed)
     CHECK(nbad == 0);
     CHECK(nany == 0);
     CHECK(nlater == 0);
-    CHECK(nhit > 1000);
+    CHECK(nhit > nrays / 4);
     grid_free(&g);
     grid_free(&bf);
     scene_free(&sc);
+    free(twin);
 }
 
 static void test_grid_vs_brute(void)
 {
-    grid_vs_brute_one(1, 0, 1);
-    grid_vs_brute_one(1, 0, 2);
-    grid_vs_brute_one(0.001, 0, 3);
-    grid_vs_brute_one(1, 1, 4);                  /* flat: one cell thick */
-    grid_vs_brute_one(1e13, 0, 5);               /* beyond the float range */
-    grid_vs_brute_one(1e-14, 0, 6);              /* below it */
+    grid_vs_brute_one(1, 0, 1, 400, 4000, 1);
+    grid_vs_brute_one(1, 0, 2, 400, 4000, 1);
+    grid_vs_brute_one(0.001, 0, 3, 400, 4000, 1);
+    grid_vs_brute_one(1, 1, 4, 400, 4000, 1);    /* flat: one cell thick */
+    grid_vs_brute_one(1e13, 0, 5, 400, 4000, 1); /* beyond the float range */
+    grid_vs_brute_one(1e-14, 0, 6, 400, 4000, 1);    /* below it */
+    /* a cloud of 70000: its own order, built on 1 and 3 threads */
+    grid_vs_brute_one(1, 0, 7, 70000, 300, 1);
+    grid_vs_brute_one(1, 0, 8, 70000, 300, 3);
 }
 
 /* ------------------------------------------------------------------ */
@@ -646,15 +662,19 @@ static int same_grid(const Grid *g, const Grid *h)
     if (memcmp(g->cell_start, h->cell_start, (g->ncells + 1) * sizeof *g->cell_start) != 0)
         return 0;
     if (memcmp(g->cell_prims, h->cell_prims, g->nrefs * sizeof *g->cell_prims) != 0) return 0;
+    if ((g->id == NULL) != (h->id == NULL) ||
+        (g->id != NULL && (memcmp(g->id, h->id, g->nprim * sizeof *g->id) != 0 ||
+                           memcmp(g->tri_v, h->tri_v, 9 * (size_t)g->ntri * sizeof *g->tri_v) != 0)))
+        return 0;
     return g->nsub == 0 || (memcmp(g->sub, h->sub, g->nsub * sizeof *g->sub) == 0 &&
                             memcmp(g->cell_sub, h->cell_sub,
                                    (size_t)g->top.n[0] * g->top.n[1] * g->top.n[2] * sizeof *g->cell_sub) == 0);
 }
 
 /* Scenes big enough for the build to be split (a surface: a sphere of
- * 32768 triangles in a box; a volume: 20000 random small spheres and
- * triangles): the grid built on 2, 3, 8 and 64 threads is the one built
- * on 1. */
+ * 32768 triangles in a box; a volume: 70000 random small spheres and
+ * triangles, which the grid numbers in an order of its own): the grid
+ * built on 2, 3, 8 and 64 threads is the one built on 1. */
 static void test_parallel_build(void)
 {
     Buf b = {NULL, 0, 0};
@@ -671,11 +691,22 @@ static void test_parallel_build(void)
             sphere_mesh(&b, v3(0.5, -0.25, 0.125), 3, 6);
             cube_mesh(&b, -5, 10, 1);
         } else {
-            for (k = 0; k < 10000; k++) {
+            for (k = 0; k < 35000; k++) {
                 Vec3 c = v3(range(&st, -10, 10), range(&st, -10, 10), range(&st, -10, 10));
                 Vec3 p = v3_madd(c, rand_dir(&st), 0.3), q = v3_madd(c, rand_dir(&st), 0.3);
                 bprintf(&b, "S (%.9g %.9g %.9g) %.9g 0\n", c.x, c.y, c.z, range(&st, 0.05, 0.3));
                 tri_line(&b, c, p, q, 0);
+                /* §6 ties above the cloud, written here and there: a sphere
+                 * and a triangle both at t = 5 from (x, y, 20) down -z; the
+                 * one written first wins */
+                if (k % 3500 == 0) {
+                    int x = k / 3500 * 2 - 10, y = 9 - k / 3500 * 2, first = k / 3500 % 2;
+                    char sph[64], tri[128];
+                    snprintf(sph, sizeof sph, "S (%d %d 14) 1 0\n", x, y);
+                    snprintf(tri, sizeof tri, "T (%d %d 15) (%d %d 15) (%d %d 15) 0\n", x - 1, y - 1,
+                             x + 3, y - 1, x - 1, y + 3);
+                    bprintf(&b, "%s%s", first ? sph : tri, first ? tri : sph);
+                }
             }
         }
         if (load(&sc, b.s) != 0) {
@@ -684,8 +715,16 @@ static void test_parallel_build(void)
         }
         CHECK(sc.ntri + sc.nsph > 16384);
         CHECK(grid_build(&one, &sc, 0, 1) == 0);
-        /* the surface has sub-grids, the volume none: both paths are split */
-        CHECK(scene == 0 ? one.nsub > 0 : one.nsub == 0);
+        /* the surface has sub-grids, the volume its own order */
+        CHECK(scene == 0 ? one.nsub > 0 && one.id == NULL : one.id != NULL);
+        for (k = 0; scene == 1 && k < 35000; k += 3500) {
+            int x = k / 3500 * 2 - 10, y = 9 - k / 3500 * 2, first = k / 3500 % 2;
+            Ray r;
+            Hit h;
+            ray_init(&r, v3(x, y, 20), v3(0, 0, -1));
+            CHECK(grid_nearest(&one, &r, 0, INFINITY, &h) && h.t == 5 &&
+                  (first ? h.prim >= sc.ntri : h.prim < sc.ntri));
+        }
         for (k = 0; k < 4; k++) {
             CHECK(grid_build(&many, &sc, 0, threads[k]) == 0);
             CHECK(same_grid(&one, &many));
