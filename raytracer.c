@@ -322,7 +322,7 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
     uint32_t c;
     int status = EXIT_OK;
     int progress = !opt->quiet && isatty(STDERR_FILENO);
-    if (scene_load(&sc, path, stderr, opt->quiet) != 0) return EXIT_FAIL;
+    if (scene_load(&sc, path, stderr, opt->quiet, opt->threads) != 0) return EXIT_FAIL;
     t1 = now();
     if (grid_build(&g, &sc, opt->brute, opt->threads) != 0) {
         fprintf(stderr, "%s: error: cannot build the grid: %s\n", path, strerror(errno));

@@ -9,6 +9,7 @@
 #include <fcntl.h>
 #include <limits.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
@@ -40,6 +41,7 @@ typedef struct Builder {
     unsigned long  ng;
     uint32_t       ntri_written;                    /* T entries so far */
     int            ndropped;                        /* zero-area triangles */
+    int            fixed;       /* spheres and triangles: slices that cannot grow */
 } Builder;
 
 /* ------------------------------------------------------------------ */
@@ -48,6 +50,7 @@ typedef struct Builder {
 static void report(Lexer *lx, unsigned long line, const char *kind,
                    const char *fmt, va_list ap)
 {
+    if (lx->diag == NULL) return;          /* a part of a file read ahead */
     if (line > 0)
         fprintf(lx->diag, "%s:%lu: %s: ", lx->path, line, kind);
     else
@@ -66,7 +69,7 @@ static int error_at(Lexer *lx, unsigned long line, const char *fmt, ...)
         va_start(ap, fmt);
         report(lx, line, "error", fmt, ap);
         va_end(ap);
-    } else if (lx->nerrors == SCENE_MAX_ERRORS + 1) {
+    } else if (lx->nerrors == SCENE_MAX_ERRORS + 1 && lx->diag != NULL) {
         fprintf(lx->diag, "%s: error: too many errors\n", lx->path);
     }
     return -1;
@@ -472,7 +475,7 @@ static int push_sphere(Builder *b, const double c[3], double r, int32_t mat)
     Scene *sc = b->sc;
     size_t nc;
     int g = next_cap(sc->nsph, &b->cap_sph, &nc);
-    if (g < 0) return -1;
+    if (g < 0 || (g > 0 && b->fixed)) return -1;
     if (g > 0) {
         int fail = 0;
         sc->sph_x = resized(sc->sph_x, nc, sizeof *sc->sph_x, &fail);
@@ -499,7 +502,7 @@ static int push_triangle(Builder *b, const float v[9], int32_t mat)
     Scene *sc = b->sc;
     size_t nc;
     int g = next_cap(sc->ntri, &b->cap_tri, &nc);
-    if (g < 0) return -1;
+    if (g < 0 || (g > 0 && b->fixed)) return -1;
     if (g > 0) {
         int fail = 0;
         sc->tri_v = resized(sc->tri_v, nc, 9 * sizeof *sc->tri_v, &fail);
@@ -1120,8 +1123,219 @@ fail:
     return -1;
 }
 
+/* ------------------------------------------------------------------ */
+/* the line pass on several threads                                   */
+
+/* A file from PARSE_SPLIT_MIN bytes up is cut at line ends into one part
+ * per thread (at most PARSE_PARTS). Each part first counts its lines and
+ * its S and T entries; then the spheres and triangles arrays are made at
+ * their full size and each part reads its lines into its own slice of
+ * them, numbered and placed as one pass would; materials, cameras and
+ * lights, few, are appended part after part. A part reports nothing: when
+ * one meets an error, or a warning to be shown, or the G entry is not
+ * there exactly once, its work is dropped and the file is read again by
+ * one pass, which says it all in line order. */
+#define PARSE_SPLIT_MIN ((size_t)4 << 20)
+#define PARSE_PARTS     8
+
+typedef struct Part {
+    Lexer         lx;       /* line: the lines before the part */
+    Builder       b;
+    Scene         sc;       /* spheres and triangles: slices */
+    uint32_t      nsph, ntri;
+    unsigned long lines;
+} Part;
+
+/* the part's lines, and its S and T entries (an S or T line that is no
+ * error adds one sphere or triangle, and no other line does) */
+static void *part_count(void *arg)
+{
+    Part *pt = arg;
+    const char *p = pt->lx.p, *end = pt->lx.end;
+    while (p < end) {
+        const char *nl = memchr(p, '\n', (size_t)(end - p)), *q = p;
+        while (is_blank(*q)) q++;
+        if ((*q == 'S' || *q == 'T') && ends_field(q[1], 0)) {
+            if (*q == 'S') pt->nsph++;
+            else pt->ntri++;
+        }
+        pt->lines++;
+        p = nl != NULL ? nl + 1 : end;
+    }
+    return NULL;
+}
+
+static void *part_read(void *arg)
+{
+    Part *pt = arg;
+    parse_lines(&pt->lx, &pt->b);
+    return NULL;
+}
+
+/* FN on parts 0 .. N-1, part 0 here and the others on threads of their
+ * own (or here, after it, when a thread cannot start) */
+static void run_parts(void *(*fn)(void *), Part *part, int n)
+{
+    pthread_t tid[PARSE_PARTS];
+    int started[PARSE_PARTS], k;
+    for (k = 1; k < n; k++) started[k] = pthread_create(&tid[k], NULL, fn, &part[k]) == 0;
+    fn(&part[0]);
+    for (k = 1; k < n; k++) {
+        if (started[k]) pthread_join(tid[k], NULL);
+        else fn(&part[k]);
+    }
+}
+
+/* DST[N ..] = SRC[0 .. M), DST grown to N + M elements; *FAIL on failure */
+#define JOIN(dst, n, src, m, fail)                                              \
+    do {                                                                        \
+        if ((m) > 0) {                                                          \
+            (dst) = resized((dst), (size_t)(n) + (m), sizeof *(dst), (fail));   \
+            if (!*(fail)) memcpy((dst) + (n), (src), (size_t)(m) * sizeof *(dst)); \
+        }                                                                       \
+    } while (0)
+
+/* The line pass over LX's text in up to THREADS parts, into B: 1 when
+ * done, 0 when the one pass must read it (and B is as it was). */
+static int parse_parts(Lexer *lx, Builder *b, int threads)
+{
+    Scene *sc = b->sc, all;
+    Part *part;
+    int n = threads < PARSE_PARTS ? threads : PARSE_PARTS, k, ok = 1, fail = 0, done = 0;
+    size_t len = (size_t)(lx->end - lx->p);
+    const char *at = lx->p;
+    uint64_t nsph = 0, ntri = 0;
+    unsigned long lines = 0, ng = 0;
+    if (n < 2 || len < PARSE_SPLIT_MIN) return 0;
+    part = calloc((size_t)n, sizeof *part);
+    if (part == NULL) return 0;
+    for (k = 0; k < n; k++) {           /* parts end after a line feed */
+        const char *to = lx->end;
+        if (k + 1 < n) {
+            const char *cut = lx->p + len / (size_t)n * (size_t)(k + 1);
+            const char *nl = cut < at ? NULL : memchr(cut, '\n', (size_t)(lx->end - cut));
+            to = nl != NULL ? nl + 1 : at;
+        }
+        part[k].lx.path = lx->path;
+        part[k].lx.quiet = 1;           /* and no diag: silent */
+        part[k].lx.p = at;
+        part[k].lx.end = to;
+        part[k].b.sc = &part[k].sc;
+        part[k].b.fixed = 1;
+        at = to;
+    }
+    run_parts(part_count, part, n);
+    for (k = 0; k < n; k++) {
+        nsph += part[k].nsph;
+        ntri += part[k].ntri;
+    }
+    memset(&all, 0, sizeof all);
+    if (nsph > UINT32_MAX || ntri > UINT32_MAX) goto out;
+    if (nsph > 0) {
+        all.sph_x = mem_alloc(nsph * sizeof *all.sph_x);
+        all.sph_y = mem_alloc(nsph * sizeof *all.sph_y);
+        all.sph_z = mem_alloc(nsph * sizeof *all.sph_z);
+        all.sph_r = mem_alloc(nsph * sizeof *all.sph_r);
+        all.sph_mat = mem_alloc(nsph * sizeof *all.sph_mat);
+        all.sph_order = mem_alloc(nsph * sizeof *all.sph_order);
+        if (!all.sph_x || !all.sph_y || !all.sph_z || !all.sph_r || !all.sph_mat || !all.sph_order)
+            goto out;
+    }
+    if (ntri > 0) {
+        all.tri_v = mem_alloc(ntri * 9 * sizeof *all.tri_v);
+        all.tri_mat = mem_alloc(ntri * sizeof *all.tri_mat);
+        if (!all.tri_v || !all.tri_mat) goto out;
+    }
+    nsph = ntri = 0;
+    for (k = 0; k < n; k++) {           /* each part's slices and numbers */
+        Part *pt = &part[k];
+        if (all.sph_x != NULL) {
+            pt->sc.sph_x = all.sph_x + nsph;
+            pt->sc.sph_y = all.sph_y + nsph;
+            pt->sc.sph_z = all.sph_z + nsph;
+            pt->sc.sph_r = all.sph_r + nsph;
+            pt->sc.sph_mat = all.sph_mat + nsph;
+            pt->sc.sph_order = all.sph_order + nsph;
+        }
+        if (all.tri_v != NULL) {
+            pt->sc.tri_v = all.tri_v + 9 * ntri;
+            pt->sc.tri_mat = all.tri_mat + ntri;
+        }
+        pt->b.cap_sph = pt->nsph;
+        pt->b.cap_tri = pt->ntri;
+        pt->b.ntri_written = (uint32_t)ntri;
+        pt->lx.line = lines;
+        nsph += pt->nsph;
+        ntri += pt->ntri;
+        lines += pt->lines;
+    }
+    run_parts(part_read, part, n);
+    for (k = 0; k < n; k++) {
+        const Part *pt = &part[k];
+        if (pt->lx.nerrors > 0 || pt->lx.fatal || (pt->lx.nwarnings > 0 && !lx->quiet) ||
+            pt->sc.nsph != pt->nsph || pt->sc.ntri != pt->ntri)
+            ok = 0;
+        ng += pt->b.ng;
+    }
+    if (!ok || ng != 1) goto out;
+    /* the parts joined into B, in file order */
+    all.nsph = (uint32_t)nsph;
+    all.ntri = (uint32_t)ntri;
+    for (k = 0; k < n && !fail; k++) {
+        Part *pt = &part[k];
+        JOIN(all.mat, all.nmat, pt->sc.mat, pt->sc.nmat, &fail);
+        JOIN(b->mat_line, all.nmat, pt->b.mat_line, pt->sc.nmat, &fail);
+        JOIN(all.cam, all.ncam, pt->sc.cam, pt->sc.ncam, &fail);
+        JOIN(b->cam_line, all.ncam, pt->b.cam_line, pt->sc.ncam, &fail);
+        JOIN(all.light, all.nlight, pt->sc.light, pt->sc.nlight, &fail);
+        if (fail) break;
+        all.nmat += pt->sc.nmat;
+        all.ncam += pt->sc.ncam;
+        all.nlight += pt->sc.nlight;
+        if (pt->b.ng > 0) {             /* the one G entry */
+            all.width = pt->sc.width;
+            all.height = pt->sc.height;
+            all.max_depth = pt->sc.max_depth;
+            memcpy(all.background, pt->sc.background, sizeof all.background);
+            memcpy(all.ambient, pt->sc.ambient, sizeof all.ambient);
+            b->g_lines[0] = pt->b.g_lines[0];
+        }
+        b->ndropped += pt->b.ndropped;
+    }
+    if (fail) {
+        mem_free(b->mat_line);
+        mem_free(b->cam_line);
+        b->mat_line = b->cam_line = NULL;
+        b->ndropped = 0;
+        goto out;
+    }
+    *sc = all;
+    memset(&all, 0, sizeof all);
+    done = 1;
+    b->ng = 1;
+    b->ntri_written = sc->ntri;
+    b->cap_sph = sc->nsph;
+    b->cap_tri = sc->ntri;
+    b->cap_mat = sc->nmat;
+    b->cap_cam = sc->ncam;
+    b->cap_light = sc->nlight;
+    for (k = 0; k < n; k++) lx->nwarnings += part[k].lx.nwarnings;
+    lx->line = lines;
+out:
+    for (k = 0; k < n; k++) {           /* what the parts own */
+        mem_free(part[k].b.mat_line);
+        mem_free(part[k].b.cam_line);
+        mem_free(part[k].sc.mat);
+        mem_free(part[k].sc.cam);
+        mem_free(part[k].sc.light);
+    }
+    scene_free(&all);                   /* zeroed when it became B's */
+    free(part);
+    return done;
+}
+
 /* Parse BUF[0..LEN) with BUF[LEN] == '\0'; may write into BUF. */
-static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len)
+static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads)
 {
     Builder b;
     char *nul;
@@ -1147,7 +1361,7 @@ static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len)
         lx->p = buf + 3;                  /* §3: UTF-8 byte-order mark */
     {
         const char *start = lx->p;
-        parse_lines(lx, &b);
+        if (!parse_parts(lx, &b, threads)) parse_lines(lx, &b);
         if (nul_line > 0 && lx->nerrors <= SCENE_MAX_ERRORS)
             error_at(lx, nul_line, "NUL byte in the file (not a text scene?)");
         lx->p = start;
@@ -1173,7 +1387,7 @@ static void lex_init(Lexer *lx, const char *path, FILE *diag, int quiet)
     lx->quiet = quiet;
 }
 
-int scene_load(Scene *sc, const char *path, FILE *diag, int quiet)
+int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
 {
     Lexer lx;
     Text text;
@@ -1184,13 +1398,13 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet)
         error_at(&lx, 0, "cannot read: %s", strerror(errno));
         return -1;
     }
-    rc = parse_buffer(sc, &lx, text.buf, text.len);
+    rc = parse_buffer(sc, &lx, text.buf, text.len, threads);
     text_free(&text);
     return rc;
 }
 
 int scene_parse(Scene *sc, const char *name, const char *text, size_t len,
-                FILE *diag, int quiet)
+                FILE *diag, int quiet, int threads)
 {
     Lexer lx;
     char *buf;
@@ -1204,7 +1418,7 @@ int scene_parse(Scene *sc, const char *name, const char *text, size_t len,
     }
     memcpy(buf, text, len);
     buf[len] = '\0';
-    rc = parse_buffer(sc, &lx, buf, len);
+    rc = parse_buffer(sc, &lx, buf, len, threads);
     free(buf);
     return rc;
 }

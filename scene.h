@@ -55,15 +55,16 @@ typedef struct Scene {
     uint32_t *tri_mat;
 } Scene;
 
-/* Read PATH into *sc. Errors, and warnings unless QUIET, go to DIAG as
- * "PATH:LINE: error: ...". Returns 0 and the caller owns *sc (scene_free),
- * or -1 with *sc freed and zeroed. */
-int  scene_load(Scene *sc, const char *path, FILE *diag, int quiet);
+/* Read PATH into *sc, a big file on up to THREADS threads (the Scene and
+ * the messages do not depend on how many). Errors, and warnings unless
+ * QUIET, go to DIAG as "PATH:LINE: error: ...". Returns 0 and the caller
+ * owns *sc (scene_free), or -1 with *sc freed and zeroed. */
+int  scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads);
 
 /* The same from a buffer of LEN bytes (no terminator needed; may hold NULs,
  * which are reported). NAME is the PATH of the messages. */
 int  scene_parse(Scene *sc, const char *name, const char *buf, size_t len,
-                 FILE *diag, int quiet);
+                 FILE *diag, int quiet, int threads);
 
 void scene_free(Scene *sc);          /* safe on a zeroed or half-built Scene */
 

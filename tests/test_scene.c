@@ -34,8 +34,9 @@ static void add(Text *t, const char *fmt, ...)
     t->n += (size_t)k;
 }
 
-/* scene_parse of TEXT[0..LEN) as "mem.txt"; the diagnostics into DIAG */
-static int parse_len(Scene *sc, const char *text, size_t len, int quiet, char *diag)
+/* scene_parse of TEXT[0..LEN) as "mem.txt" on THREADS threads; the
+ * diagnostics into DIAG */
+static int parse_threads(Scene *sc, const char *text, size_t len, int quiet, char *diag, int threads)
 {
     FILE *f = tmpfile();
     size_t n;
@@ -44,12 +45,18 @@ static int parse_len(Scene *sc, const char *text, size_t len, int quiet, char *d
         perror("test_scene: tmpfile");
         exit(2);
     }
-    rc = scene_parse(sc, "mem.txt", text, len, f, quiet);
+    rc = scene_parse(sc, "mem.txt", text, len, f, quiet, threads);
     rewind(f);
     n = fread(diag, 1, DIAG_CAP - 1, f);
     diag[n] = '\0';
     fclose(f);
     return rc;
+}
+
+/* the same on one thread */
+static int parse_len(Scene *sc, const char *text, size_t len, int quiet, char *diag)
+{
+    return parse_threads(sc, text, len, quiet, diag, 1);
 }
 
 static int parse(Scene *sc, const char *text, char *diag)
@@ -897,6 +904,110 @@ static void test_nul(void)
     free(diag);
 }
 
+/* A big file (7 MB, so that it is read in parts) parsed on 2, 3 and 8
+ * threads gives what one thread gives: the same Scene, bit for bit, and
+ * the same messages - for a good file, with materials, cameras, lights
+ * and the G entry here and there, and for each way a part can go wrong. */
+static int same_scene(const Scene *a, const Scene *b)
+{
+    return a->width == b->width && a->height == b->height && a->max_depth == b->max_depth &&
+           !memcmp(a->background, b->background, sizeof a->background) &&
+           !memcmp(a->ambient, b->ambient, sizeof a->ambient) && a->nmat == b->nmat &&
+           a->ncam == b->ncam && a->nlight == b->nlight && a->nsph == b->nsph && a->ntri == b->ntri &&
+           !memcmp(a->mat, b->mat, a->nmat * sizeof *a->mat) &&
+           !memcmp(a->cam, b->cam, a->ncam * sizeof *a->cam) &&
+           !memcmp(a->light, b->light, a->nlight * sizeof *a->light) &&
+           !memcmp(a->sph_x, b->sph_x, a->nsph * sizeof *a->sph_x) &&
+           !memcmp(a->sph_y, b->sph_y, a->nsph * sizeof *a->sph_y) &&
+           !memcmp(a->sph_z, b->sph_z, a->nsph * sizeof *a->sph_z) &&
+           !memcmp(a->sph_r, b->sph_r, a->nsph * sizeof *a->sph_r) &&
+           !memcmp(a->sph_mat, b->sph_mat, a->nsph * sizeof *a->sph_mat) &&
+           !memcmp(a->sph_order, b->sph_order, a->nsph * sizeof *a->sph_order) &&
+           !memcmp(a->tri_v, b->tri_v, 9 * (size_t)a->ntri * sizeof *a->tri_v) &&
+           !memcmp(a->tri_mat, b->tri_mat, a->ntri * sizeof *a->tri_mat);
+}
+
+enum { BIG_LINES = 200000 };
+
+/* the big file, VARIANT: 0 good; 1 an error late; 2 a zero-area triangle
+ * (a warning); 3 a second G; 4 no G; 5 an undefined material late; 6 a
+ * material index defined twice, far apart; 7 a NUL late; 8 CRLF line ends,
+ * a byte-order mark and comments */
+static size_t big_text(char *t, int variant)
+{
+    size_t n = 0;
+    int i;
+    const char *eol = variant == 8 ? "\r\n" : "\n";
+    if (variant == 8) n += (size_t)sprintf(t + n, "\xef\xbb\xbf# a big scene%s", eol);
+    for (i = 1; i <= BIG_LINES; i++) {
+        if (i == BIG_LINES / 2 && variant != 4)
+            n += (size_t)sprintf(t + n, "G 32 24 3 (0.1 0.2 0.3) (0.5 0.5 0.5)%s", eol);
+        else if (i == BIG_LINES / 5 * 4 && variant == 3)
+            n += (size_t)sprintf(t + n, "G 8 8 1 (0 0 0) (0 0 0)%s", eol);
+        else if (i == BIG_LINES / 5 * 4 && variant == 1)
+            n += (size_t)sprintf(t + n, "S (1 2) 3 0%s", eol);
+        else if (i == BIG_LINES / 5 * 4 && variant == 2)
+            n += (size_t)sprintf(t + n, "T (0 0 0) (1 1 1) (2 2 2) 1%s", eol);
+        else if (i == BIG_LINES / 5 * 4 && variant == 5)
+            n += (size_t)sprintf(t + n, "S (1 2 3) 4 77%s", eol);
+        else if (i == BIG_LINES / 5 * 4 && variant == 7)
+            n += (size_t)sprintf(t + n, "S (1 2 3) 4 0 %c%s", 0, eol);
+        else if (i % 10000 == 7 || (variant == 6 && i == BIG_LINES - 3))
+            n += (size_t)sprintf(t + n, "M %d (0.1 0.1 0.1) (0.5 0.5 0.5) (0.2 0.2 0.2) %d (0 0 0) 1 (1 1 1)%s",
+                                 variant == 6 && i == BIG_LINES - 3 ? 7 : i / 10000, i % 7 + 1, eol);
+        else if (i % 20011 == 3)
+            n += (size_t)sprintf(t + n, "C %d (0 0 %d) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100%s", i, i % 9, eol);
+        else if (i % 15013 == 5)
+            n += (size_t)sprintf(t + n, "L (%d 5 5) (100 100 100)%s", i % 11, eol);
+        else if (variant == 8 && i % 97 == 0)
+            n += (size_t)sprintf(t + n, "   # comment %d%s", i, eol);
+        else if (i % 3)
+            n += (size_t)sprintf(t + n, "T (%d.5 0 -%d) (%d 1.25 -3) (0.125 %d -4) %d%s", i % 1000, i % 17,
+                                 i % 13, i % 5 + 1, i % 10 < 3 ? 0 : 1, eol);
+        else
+            n += (size_t)sprintf(t + n, "S (%d.25 %d 0.5) %d.5 %d%s", i % 997, -(i % 31), i % 3, i % 2, eol);
+    }
+    return n;
+}
+
+static void test_big_parts(void)
+{
+    char *text = malloc((size_t)BIG_LINES * 64), *d1 = malloc(DIAG_CAP), *dn = malloc(DIAG_CAP);
+    static const int threads[] = {2, 3, 8};
+    int variant, k;
+    if (text == NULL || d1 == NULL || dn == NULL) {
+        CHECK(!"memory for the big files");
+        free(text);
+        free(d1);
+        free(dn);
+        return;
+    }
+    for (variant = 0; variant <= 8; variant++) {
+        size_t len = big_text(text, variant);
+        int quiet;
+        CHECK(len > ((size_t)4 << 20) + 65536);
+        for (quiet = 0; quiet < 2; quiet++) {
+            Scene one;
+            int rc1 = parse_threads(&one, text, len, quiet, d1, 1);
+            /* the good file is good; each other one says something */
+            CHECK(variant == 0 || variant == 8 ? rc1 == 0 && d1[0] == '\0'
+                                               : variant == 2 ? rc1 == 0 && (quiet || d1[0] != '\0')
+                                                              : rc1 == -1 && d1[0] != '\0');
+            for (k = 0; k < 3; k++) {
+                Scene many;
+                int rcn = parse_threads(&many, text, len, quiet, dn, threads[k]);
+                CHECK(rcn == rc1 && strcmp(d1, dn) == 0);
+                CHECK(rcn != 0 || same_scene(&one, &many));
+                if (rcn == 0) scene_free(&many);
+            }
+            if (rc1 == 0) scene_free(&one);
+        }
+    }
+    free(text);
+    free(d1);
+    free(dn);
+}
+
 int main(void)
 {
     test_numbers();
@@ -904,6 +1015,7 @@ int main(void)
     test_syntax();
     test_reporting();
     test_nul();
+    test_big_parts();
     test_values();
     return check_summary();
 }

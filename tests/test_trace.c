@@ -49,7 +49,7 @@ static void bprintf(Buf *b, const char *fmt, ...)
 /* TEXT parsed into SC (errors to stderr); 0 or -1 */
 static int load(Scene *sc, const char *text)
 {
-    int rc = scene_parse(sc, "mem.txt", text, strlen(text), stderr, 1);
+    int rc = scene_parse(sc, "mem.txt", text, strlen(text), stderr, 1, 1);
     if (rc != 0) fprintf(stderr, "  (scene above did not parse)\n");
     return rc;
 }

@@ -521,7 +521,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     rewind(diag);
 
     memset(&sc, 0x5a, sizeof sc);           /* scene_parse must set every field */
-    rc = scene_parse(&sc, NAME, (const char *)data, size, diag, 0);
+    rc = scene_parse(&sc, NAME, (const char *)data, size, diag, 0, 1);
     fflush(diag);
     dlen = ftell(diag);
     CHECK(dlen >= 0 && dlen <= DIAG_CAP, "ftell on the diagnostics");
