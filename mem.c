@@ -83,6 +83,15 @@ void *mem_realloc(void *p, size_t n)
         size_t size = map_size(n), old = b->mapped;
         void *q;
         if (size == old) return p;
+#ifdef __SANITIZE_THREAD__
+        /* ThreadSanitizer does not see mremap give up the old pages: when
+         * another thread's mapping takes their addresses, it reports a
+         * race with this one. Copy there instead. */
+        if ((q = mem_alloc(n)) == NULL) return NULL;
+        memcpy(q, p, b->size < n ? b->size : n);
+        munmap(b, old);
+        return q;
+#endif
         q = mremap(b, old, size, MREMAP_MAYMOVE);
         if (q == MAP_FAILED) return NULL;
         hint(q, size);
