@@ -46,6 +46,14 @@ build/asan build/tsan: FORCE
 	SKIP_ULIMIT_V=1 $(MAKE) -C $@ test CFLAGS='-O1 -g -fno-omit-frame-pointer $(SAN_FLAGS_$(@F))' \
 		LDFLAGS='$(SAN_FLAGS_$(@F))'
 
+# The whole test loop on the portable build (-DGRID_NO_SIMD: the triangle
+# tests one at a time, as on machines without SSE2), in build/portable.
+portable: FORCE
+	rm -rf build/$@ && mkdir -p build/$@ && cp -R $(SAN_SOURCES) build/$@/
+	rm -rf build/$@/tests/fuzz/corpus build/$@/tests/fuzz/artifacts
+	$(MAKE) -C build/$@ clean
+	$(MAKE) -C build/$@ test CFLAGS='-O2 -DGRID_NO_SIMD'
+
 # valgrind's memcheck on a small scene: no leak, no error
 valgrind: raytracer
 	valgrind --leak-check=full --show-leak-kinds=all --errors-for-leak-kinds=all \
@@ -63,4 +71,4 @@ clean:
 	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss tests/fuzz/fuzz_scene
 	rm -rf build
 
-.PHONY: all test clean sanitize tsan valgrind FORCE
+.PHONY: all test clean sanitize tsan portable valgrind FORCE

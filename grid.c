@@ -11,6 +11,16 @@
 
 #include "mem.h"
 
+/* Triangle tests four at a time where SSE2 is there (every x86-64), unless
+ * built with -DGRID_NO_SIMD; the portable path tests one at a time, with
+ * the same answers. */
+#if defined(__SSE2__) && !defined(GRID_NO_SIMD)
+#include <emmintrin.h>
+#define GRID_SIMD 1
+#else
+#define GRID_SIMD 0
+#endif
+
 /* Two shapes of grid, chosen per scene. Primitives that fill space (clouds
  * of spheres or triangles) get about 2 top cells per primitive, and a
  * sub-grid in each top cell of more than 16.
@@ -241,14 +251,11 @@ typedef struct Query {
     Hit    best;
 } Query;
 
-/* Test primitive P for query Q: 1 when that answers it (an any hit); a
- * nearer hit, or one at the same t written earlier, becomes the best. */
-HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q)
+/* Primitive P is hit at T (within the query's range: see take): 1 when
+ * that answers the query (an any hit); a nearer hit, or one at the same t
+ * written earlier, becomes the best. */
+HOT int keep(const Grid *g, uint32_t p, double t, Query *q)
 {
-    double t;
-    /* a tie at best.t can still win: test up to and including it */
-    if (!test_prim(g, r, p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t))
-        return 0;
     if (q->any) {
         q->best.prim = p;
         return 1;
@@ -261,11 +268,96 @@ HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q)
     return 0;
 }
 
+/* Test primitive P for query Q: 1 when that answers it. */
+HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q)
+{
+    double t;
+    /* a tie at best.t can still win: test up to and including it */
+    if (!test_prim(g, r, p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t))
+        return 0;
+    return keep(g, p, t, q);
+}
+
+#if GRID_SIMD
+/* Four triangles at once, tested as tri_test_f tests each: the same float
+ * operations in the same order, lane by lane, so the same distances. A
+ * lane with an edge function of exactly zero goes to tri_test_f, which
+ * decides it in double. Then each hit is weighed as take weighs it. N:
+ * the lanes in use (1 to 4; the rest repeat lane 0, which is harmless:
+ * a primitive weighed twice changes nothing). */
+static int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q)
+{
+    const int kx = r->kx, ky = r->ky, kz = r->kz;
+    const float *v0 = g->tri_v + 9 * (size_t)id[0];
+    const float *v1 = n > 1 ? g->tri_v + 9 * (size_t)id[1] : v0;
+    const float *v2 = n > 2 ? g->tri_v + 9 * (size_t)id[2] : v0;
+    const float *v3 = n > 3 ? g->tri_v + 9 * (size_t)id[3] : v0;
+#define LANES(k) _mm_set_ps(v3[k], v2[k], v1[k], v0[k])
+    const __m128 ox = _mm_set1_ps(r->of[kx]), oy = _mm_set1_ps(r->of[ky]), oz = _mm_set1_ps(r->of[kz]);
+    const __m128 sx = _mm_set1_ps(r->sx), sy = _mm_set1_ps(r->sy), zero = _mm_setzero_ps();
+    const __m128 az = _mm_sub_ps(LANES(kz), oz), bz = _mm_sub_ps(LANES(3 + kz), oz);
+    const __m128 cz = _mm_sub_ps(LANES(6 + kz), oz);
+    const __m128 ax = _mm_sub_ps(_mm_sub_ps(LANES(kx), ox), _mm_mul_ps(sx, az));
+    const __m128 ay = _mm_sub_ps(_mm_sub_ps(LANES(ky), oy), _mm_mul_ps(sy, az));
+    const __m128 bx = _mm_sub_ps(_mm_sub_ps(LANES(3 + kx), ox), _mm_mul_ps(sx, bz));
+    const __m128 by = _mm_sub_ps(_mm_sub_ps(LANES(3 + ky), oy), _mm_mul_ps(sy, bz));
+    const __m128 cx = _mm_sub_ps(_mm_sub_ps(LANES(6 + kx), ox), _mm_mul_ps(sx, cz));
+    const __m128 cy = _mm_sub_ps(_mm_sub_ps(LANES(6 + ky), oy), _mm_mul_ps(sy, cz));
+#undef LANES
+    const __m128 u = _mm_sub_ps(_mm_mul_ps(cx, by), _mm_mul_ps(cy, bx));
+    const __m128 w = _mm_sub_ps(_mm_mul_ps(bx, ay), _mm_mul_ps(by, ax));
+    const __m128 vv = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
+    const int zmask = _mm_movemask_ps(_mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(u, zero), _mm_cmpeq_ps(vv, zero)),
+                                                _mm_cmpeq_ps(w, zero)));
+    const int nu = _mm_movemask_ps(u), nv = _mm_movemask_ps(vv), nw = _mm_movemask_ps(w);
+    const __m128 det = _mm_add_ps(_mm_add_ps(u, vv), w);
+    const int dmask = _mm_movemask_ps(_mm_cmpeq_ps(det, zero));
+    /* one sign in all three (no zero), and a determinant */
+    int hits = ~((nu ^ nv) | (nu ^ nw) | zmask | dmask) & ((1 << n) - 1), k;
+    float t[4];
+    if ((hits | (zmask & ((1 << n) - 1))) == 0) return 0;
+    _mm_storeu_ps(t, _mm_div_ps(_mm_mul_ps(_mm_set1_ps(r->sz),
+                                           _mm_add_ps(_mm_add_ps(_mm_mul_ps(u, az), _mm_mul_ps(vv, bz)),
+                                                      _mm_mul_ps(w, cz))),
+                                det));
+    for (k = 0; k < n; k++) {
+        if (zmask >> k & 1) {
+            if (take(g, r, id[k], q)) return 1;
+        } else if (hits >> k & 1) {
+            double limit = q->found ? q->best.t : q->tmax;
+            if (in_range(t[k], q->tmin, limit, q->found) && keep(g, id[k], t[k], q)) return 1;
+        }
+    }
+    return 0;
+}
+#endif
+
 /* Test the primitives of CELL; 1 when the query is answered (any) */
 HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
 {
     const uint32_t *p = g->cell_prims + g->cell_start[cell];
     const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
+#if GRID_SIMD
+    if (!q->wide && end - p >= 4) {
+        uint32_t batch[4];
+        int n = 0;
+        for (; p < end; p++) {
+            if (q->mailbox[*p % MAILBOX] == *p) continue;
+            q->mailbox[*p % MAILBOX] = *p;
+            if (*p >= g->ntri) {
+                if (take(g, r, *p, q)) return 1;
+            } else {
+                batch[n++] = *p;
+                if (n == 4) {
+                    if (take4(g, r, batch, 4, q)) return 1;
+                    n = 0;
+                }
+            }
+        }
+        if (n == 1) return take(g, r, batch[0], q);
+        return n > 0 && take4(g, r, batch, n, q);
+    }
+#endif
     for (; p < end; p++) {
         /* a primitive tested before has been weighed already */
         if (q->mailbox[*p % MAILBOX] == *p) continue;
