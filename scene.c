@@ -20,6 +20,13 @@
 #include "mem.h"
 #include "vec.h"
 
+/* the warnings a part of the file met, kept to be shown in line order */
+typedef struct WarnLog {
+    int           n;
+    unsigned long line[SCENE_MAX_WARNINGS];
+    char          msg[SCENE_MAX_WARNINGS][112];
+} WarnLog;
+
 typedef struct Lexer {
     const char *path;
     FILE       *diag;
@@ -29,6 +36,7 @@ typedef struct Lexer {
     unsigned long line;
     long        nerrors, nwarnings;
     int         fatal;          /* out of memory: stop at once */
+    WarnLog    *log;            /* a part's: warnings kept, not shown */
 } Lexer;
 
 /* What the line pass collects besides the Scene: lines for the checks that
@@ -79,6 +87,15 @@ static void warning_at(Lexer *lx, unsigned long line, const char *fmt, ...)
 {
     va_list ap;
     lx->nwarnings++;
+    if (lx->log != NULL) {
+        if (lx->log->n < SCENE_MAX_WARNINGS) {
+            va_start(ap, fmt);
+            vsnprintf(lx->log->msg[lx->log->n], sizeof lx->log->msg[0], fmt, ap);
+            va_end(ap);
+            lx->log->line[lx->log->n++] = line;
+        }
+        return;
+    }
     if (lx->quiet || lx->nwarnings > SCENE_MAX_WARNINGS) return;
     va_start(ap, fmt);
     report(lx, line, "warning", fmt, ap);
@@ -1131,15 +1148,17 @@ fail:
  * its S and T entries; then the spheres and triangles arrays are made at
  * their full size and each part reads its lines into its own slice of
  * them, numbered and placed as one pass would; materials, cameras and
- * lights, few, are appended part after part. A part reports nothing: when
- * one meets an error, or a warning to be shown, or the G entry is not
- * there exactly once, its work is dropped and the file is read again by
- * one pass, which says it all in line order. */
+ * lights, few, are appended part after part, and the warnings the parts
+ * kept are shown in order. A part shows no error: when one meets an
+ * error, or the G entry is not there exactly once, the parts' work is
+ * dropped and the file is read again by one pass, which says it all in
+ * line order. */
 #define PARSE_SPLIT_MIN ((size_t)4 << 20)
 #define PARSE_PARTS     8
 
 typedef struct Part {
     Lexer         lx;       /* line: the lines before the part */
+    WarnLog       log;
     Builder       b;
     Scene         sc;       /* spheres and triangles: slices */
     uint32_t      nsph, ntri;
@@ -1217,7 +1236,8 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
             to = nl != NULL ? nl + 1 : at;
         }
         part[k].lx.path = lx->path;
-        part[k].lx.quiet = 1;           /* and no diag: silent */
+        part[k].lx.quiet = lx->quiet;   /* no diag: errors unsaid, warnings kept */
+        part[k].lx.log = lx->quiet ? NULL : &part[k].log;
         part[k].lx.p = at;
         part[k].lx.end = to;
         part[k].b.sc = &part[k].sc;
@@ -1272,8 +1292,7 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
     run_parts(part_read, part, n);
     for (k = 0; k < n; k++) {
         const Part *pt = &part[k];
-        if (pt->lx.nerrors > 0 || pt->lx.fatal || (pt->lx.nwarnings > 0 && !lx->quiet) ||
-            pt->sc.nsph != pt->nsph || pt->sc.ntri != pt->ntri)
+        if (pt->lx.nerrors > 0 || pt->lx.fatal || pt->sc.nsph != pt->nsph || pt->sc.ntri != pt->ntri)
             ok = 0;
         ng += pt->b.ng;
     }
@@ -1319,7 +1338,11 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
     b->cap_mat = sc->nmat;
     b->cap_cam = sc->ncam;
     b->cap_light = sc->nlight;
-    for (k = 0; k < n; k++) lx->nwarnings += part[k].lx.nwarnings;
+    for (k = 0; k < n; k++) {           /* the warnings, in line order */
+        int i;
+        for (i = 0; i < part[k].log.n; i++) warning_at(lx, part[k].log.line[i], "%s", part[k].log.msg[i]);
+        lx->nwarnings += part[k].lx.nwarnings - part[k].log.n;
+    }
     lx->line = lines;
 out:
     for (k = 0; k < n; k++) {           /* what the parts own */

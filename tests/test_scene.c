@@ -932,7 +932,8 @@ enum { BIG_LINES = 200000 };
 /* the big file, VARIANT: 0 good; 1 an error late; 2 a zero-area triangle
  * (a warning); 3 a second G; 4 no G; 5 an undefined material late; 6 a
  * material index defined twice, far apart; 7 a NUL late; 8 CRLF line ends,
- * a byte-order mark and comments */
+ * a byte-order mark and comments; 9 zero-area triangles all along (25
+ * warnings: 20 shown, in line order, and a count) */
 static size_t big_text(char *t, int variant)
 {
     size_t n = 0;
@@ -946,7 +947,7 @@ static size_t big_text(char *t, int variant)
             n += (size_t)sprintf(t + n, "G 8 8 1 (0 0 0) (0 0 0)%s", eol);
         else if (i == BIG_LINES / 5 * 4 && variant == 1)
             n += (size_t)sprintf(t + n, "S (1 2) 3 0%s", eol);
-        else if (i == BIG_LINES / 5 * 4 && variant == 2)
+        else if ((i == BIG_LINES / 5 * 4 && variant == 2) || (variant == 9 && i % 8000 == 11))
             n += (size_t)sprintf(t + n, "T (0 0 0) (1 1 1) (2 2 2) 1%s", eol);
         else if (i == BIG_LINES / 5 * 4 && variant == 5)
             n += (size_t)sprintf(t + n, "S (1 2 3) 4 77%s", eol);
@@ -982,7 +983,7 @@ static void test_big_parts(void)
         free(dn);
         return;
     }
-    for (variant = 0; variant <= 8; variant++) {
+    for (variant = 0; variant <= 9; variant++) {
         size_t len = big_text(text, variant);
         int quiet;
         CHECK(len > ((size_t)4 << 20) + 65536);
@@ -991,8 +992,9 @@ static void test_big_parts(void)
             int rc1 = parse_threads(&one, text, len, quiet, d1, 1);
             /* the good file is good; each other one says something */
             CHECK(variant == 0 || variant == 8 ? rc1 == 0 && d1[0] == '\0'
-                                               : variant == 2 ? rc1 == 0 && (quiet || d1[0] != '\0')
-                                                              : rc1 == -1 && d1[0] != '\0');
+                  : variant == 2 ? rc1 == 0 && (quiet || count_lines(d1) == 1)
+                  : variant == 9 ? rc1 == 0 && (quiet ? d1[0] == '\0' : count_lines(d1) == 21)
+                  : rc1 == -1 && d1[0] != '\0');
             for (k = 0; k < 3; k++) {
                 Scene many;
                 int rcn = parse_threads(&many, text, len, quiet, dn, threads[k]);
