@@ -309,7 +309,9 @@ static int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *
     const __m128 vv = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
     const int zmask = _mm_movemask_ps(_mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(u, zero), _mm_cmpeq_ps(vv, zero)),
                                                 _mm_cmpeq_ps(w, zero)));
-    const int nu = _mm_movemask_ps(u), nv = _mm_movemask_ps(vv), nw = _mm_movemask_ps(w);
+    /* signs by comparison, as tri_test_f takes them (not the sign bits) */
+    const int nu = _mm_movemask_ps(_mm_cmplt_ps(u, zero)), nv = _mm_movemask_ps(_mm_cmplt_ps(vv, zero));
+    const int nw = _mm_movemask_ps(_mm_cmplt_ps(w, zero));
     const __m128 det = _mm_add_ps(_mm_add_ps(u, vv), w);
     const int dmask = _mm_movemask_ps(_mm_cmpeq_ps(det, zero));
     /* one sign in all three (no zero), and a determinant */
