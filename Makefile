@@ -1,10 +1,10 @@
 # raytracer - see README.md. Pure C99 and POSIX threads.
 CC      ?= cc
 CFLAGS  ?= -O2
-override CFLAGS += -std=c99 -pedantic -Wall -Wextra
+override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
-OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o
-LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o
+OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o par.o
+LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o par.o
 TESTS    = tests/test_scene tests/test_trace
 TOOLS    = tests/ppmdiff
 
@@ -14,11 +14,12 @@ raytracer: $(OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(OBJS) $(LDLIBS)
 
 raytracer.o: raytracer.c grid.h mem.h ppm.h scene.h trace.h vec.h
-scene.o: scene.c mem.h scene.h vec.h
-grid.o: grid.c grid.h mem.h scene.h vec.h
+scene.o: scene.c mem.h par.h scene.h vec.h
+grid.o: grid.c grid.h mem.h par.h scene.h vec.h
 trace.o: trace.c trace.h grid.h scene.h vec.h
 ppm.o: ppm.c ppm.h
 mem.o: mem.c mem.h
+par.o: par.c par.h
 
 tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h
 	$(CC) $(CFLAGS) -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
@@ -29,30 +30,29 @@ tests/ppmdiff: tests/ppmdiff.c
 test: raytracer $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer
 
-# The whole test loop again under the sanitizers, each in a build directory of
-# its own (build/asan, build/tsan) so the normal build is left alone. UBSan
-# stops at the first report; ulimit -v cases are skipped, since ASan and TSan
-# reserve more address space than they allow.
+# The whole test loop again in build directories of their own, so the normal
+# build is left alone: under the sanitizers (build/asan, build/tsan; UBSan
+# stops at the first report; ulimit -v cases are skipped, since ASan and
+# TSan reserve more address space than they allow), and on the portable
+# build (build/portable: -DGRID_NO_SIMD, the triangle tests one at a time,
+# as on machines without SSE2).
 SAN_FLAGS_asan = -fsanitize=address,undefined -fno-sanitize-recover=all
 SAN_FLAGS_tsan = -fsanitize=thread
-SAN_SOURCES    = *.c *.h Makefile bench tests
+LOOP_CFLAGS_asan     = -O1 -g -fno-omit-frame-pointer $(SAN_FLAGS_asan)
+LOOP_CFLAGS_tsan     = -O1 -g -fno-omit-frame-pointer $(SAN_FLAGS_tsan)
+LOOP_CFLAGS_portable = -O2 -DGRID_NO_SIMD
+LOOP_ENV_asan = SKIP_ULIMIT_V=1
+LOOP_ENV_tsan = SKIP_ULIMIT_V=1
+LOOP_SOURCES  = *.c *.h Makefile bench tests
 
 sanitize: build/asan
 tsan: build/tsan
-build/asan build/tsan: FORCE
-	rm -rf $@ && mkdir -p $@ && cp -R $(SAN_SOURCES) $@/
+portable: build/portable
+build/asan build/tsan build/portable: FORCE
+	rm -rf $@ && mkdir -p $@ && cp -R $(LOOP_SOURCES) $@/
 	rm -rf $@/tests/fuzz/corpus $@/tests/fuzz/artifacts
 	$(MAKE) -C $@ clean
-	SKIP_ULIMIT_V=1 $(MAKE) -C $@ test CFLAGS='-O1 -g -fno-omit-frame-pointer $(SAN_FLAGS_$(@F))' \
-		LDFLAGS='$(SAN_FLAGS_$(@F))'
-
-# The whole test loop on the portable build (-DGRID_NO_SIMD: the triangle
-# tests one at a time, as on machines without SSE2), in build/portable.
-portable: FORCE
-	rm -rf build/$@ && mkdir -p build/$@ && cp -R $(SAN_SOURCES) build/$@/
-	rm -rf build/$@/tests/fuzz/corpus build/$@/tests/fuzz/artifacts
-	$(MAKE) -C build/$@ clean
-	$(MAKE) -C build/$@ test CFLAGS='-O2 -DGRID_NO_SIMD'
+	$(LOOP_ENV_$(@F)) $(MAKE) -C $@ test CFLAGS='$(LOOP_CFLAGS_$(@F))' LDFLAGS='$(SAN_FLAGS_$(@F))'
 
 # valgrind's memcheck on a small scene: no leak, no error
 valgrind: raytracer

@@ -5,11 +5,11 @@
 
 #include <errno.h>
 #include <math.h>
-#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "mem.h"
+#include "par.h"
 
 /* Triangle tests four at a time where SSE2 is there (every x86-64), unless
  * built with -DGRID_NO_SIMD; the portable path tests one at a time, with
@@ -207,34 +207,6 @@ HOT int precedes(const Grid *g, uint32_t a, uint32_t b)
     return g->sc->sph_order[b - nt] > a;                 /* triangle a, sphere b */
 }
 
-/* Test primitive P for a hit in (tmin, limit), or (tmin, limit] when INCL:
- * 1 and *tout, or 0. */
-HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, double tmin,
-                            double limit, int incl, int wide, double *tout)
-{
-    double t0, t1;
-    if (p < g->ntri) {
-        const float *v = g->tri_v + 9 * (size_t)p;
-        if (wide) {
-            if (!tri_test_d(r, v, &t0)) return 0;
-        } else {
-            float t;
-            if (!tri_test_f(r, v, &t)) return 0;
-            t0 = t;
-        }
-        if (!in_range(t0, tmin, limit, incl)) return 0;
-        *tout = t0;
-        return 1;
-    }
-    if (!sph_roots(r, g->sph + 4 * (size_t)(p - g->ntri), &t0, &t1)) return 0;
-    if (in_range(t0, tmin, limit, incl)) *tout = t0;
-    else if (in_range(t1, tmin, limit, incl)) *tout = t1;
-    else return 0;
-    return 1;
-}
-
-
-
 /* ------------------------------------------------------------------ */
 /* walks                                                               */
 
@@ -251,7 +223,38 @@ typedef struct Query {
     Hit    best;
 } Query;
 
-/* Primitive P is hit at T (within the query's range: see take): 1 when
+/* T is within query Q's range: (tmin, tmax), or once there is a best hit
+ * (tmin, best.t], since a tie at best.t can still win */
+HOT int in_query(const Query *q, double t)
+{
+    return in_range(t, q->tmin, q->found ? q->best.t : q->tmax, q->found);
+}
+
+/* Test primitive P for a hit within query Q's range: 1 and *tout, or 0. */
+HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, const Query *q, double *tout)
+{
+    double t0, t1;
+    if (p < g->ntri) {
+        const float *v = g->tri_v + 9 * (size_t)p;
+        if (q->wide) {
+            if (!tri_test_d(r, v, &t0)) return 0;
+        } else {
+            float t;
+            if (!tri_test_f(r, v, &t)) return 0;
+            t0 = t;
+        }
+        if (!in_query(q, t0)) return 0;
+        *tout = t0;
+        return 1;
+    }
+    if (!sph_roots(r, g->sph + 4 * (size_t)(p - g->ntri), &t0, &t1)) return 0;
+    if (in_query(q, t0)) *tout = t0;
+    else if (in_query(q, t1)) *tout = t1;
+    else return 0;
+    return 1;
+}
+
+/* Primitive P is hit at T (within the query's range: in_query): 1 when
  * that answers the query (an any hit); a nearer hit, or one at the same t
  * written earlier, becomes the best. */
 HOT int keep(const Grid *g, uint32_t p, double t, Query *q)
@@ -272,10 +275,7 @@ HOT int keep(const Grid *g, uint32_t p, double t, Query *q)
 HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q)
 {
     double t;
-    /* a tie at best.t can still win: test up to and including it */
-    if (!test_prim(g, r, p, q->tmin, q->found ? q->best.t : q->tmax, q->found, q->wide, &t))
-        return 0;
-    return keep(g, p, t, q);
+    return test_prim(g, r, p, q, &t) && keep(g, p, t, q);
 }
 
 #if GRID_SIMD
@@ -325,9 +325,8 @@ static int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *
     for (k = 0; k < n; k++) {
         if (zmask >> k & 1) {
             if (take(g, r, id[k], q)) return 1;
-        } else if (hits >> k & 1) {
-            double limit = q->found ? q->best.t : q->tmax;
-            if (in_range(t[k], q->tmin, limit, q->found) && keep(g, id[k], t[k], q)) return 1;
+        } else if ((hits >> k & 1) && in_query(q, t[k]) && keep(g, id[k], t[k], q)) {
+            return 1;
         }
     }
     return 0;
@@ -340,32 +339,31 @@ HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
     const uint32_t *p = g->cell_prims + g->cell_start[cell];
     const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
 #if GRID_SIMD
-    if (!q->wide && end - p >= 4) {
-        uint32_t batch[4];
-        int n = 0;
-        for (; p < end; p++) {
-            if (q->mailbox[*p % MAILBOX] == *p) continue;
-            q->mailbox[*p % MAILBOX] = *p;
-            if (*p >= g->ntri) {
-                if (take(g, r, *p, q)) return 1;
-            } else {
-                batch[n++] = *p;
-                if (n == 4) {
-                    if (take4(g, r, batch, 4, q)) return 1;
-                    n = 0;
-                }
-            }
-        }
-        if (n == 1) return take(g, r, batch[0], q);
-        return n > 0 && take4(g, r, batch, n, q);
-    }
+    /* in cells of four primitives or more, triangles four at a time */
+    const int batching = !q->wide && end - p >= 4;
+    uint32_t batch[4];
+    int n = 0;
 #endif
     for (; p < end; p++) {
         /* a primitive tested before has been weighed already */
         if (q->mailbox[*p % MAILBOX] == *p) continue;
         q->mailbox[*p % MAILBOX] = *p;
+#if GRID_SIMD
+        if (batching && *p < g->ntri) {
+            batch[n++] = *p;
+            if (n == 4) {
+                if (take4(g, r, batch, 4, q)) return 1;
+                n = 0;
+            }
+            continue;
+        }
+#endif
         if (take(g, r, *p, q)) return 1;
     }
+#if GRID_SIMD
+    if (n == 1) return take(g, r, batch[0], q);
+    if (n > 1) return take4(g, r, batch, n, q);
+#endif
     return 0;
 }
 
@@ -415,8 +413,9 @@ HOT int clip(const double lo[3], const double hi[3], const Ray *r, double *ta, d
     return t0 <= t1;                          /* false for NaN too */
 }
 
-/* Walk level L with a 3D-DDA over t in [ta, tb] (clipped to its box); on
- * the top level (SUBS) a cell with a sub-grid is walked in turn. Returns 1
+/* Walk level L with a 3D-DDA over t in [ta, tb], which the caller has
+ * clipped to L's box; on the top level (SUBS) a cell with a sub-grid is
+ * walked in turn. Returns 1
  * when the query is answered: an any hit, or a nearest hit that precedes
  * the far wall of its cell by the slack, so no later cell can hold a nearer
  * one. */
@@ -428,7 +427,6 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
     double t0 = ta, t1 = tb, tx, ty, tz;
     Axis x, y, z;
     size_t cell;
-    if (subs && !clip(L->lo, L->hi, r, &t0, &t1)) return 0;     /* sub-grids: clipped below */
     axis_start(L, r, 0, r->o.x, r->d.x, t0, 1, &x);
     axis_start(L, r, 1, r->o.y, r->d.y, t0, L->n[0], &y);
     axis_start(L, r, 2, r->o.z, r->d.z, t0, (long)L->n[0] * L->n[1], &z);
@@ -449,7 +447,7 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
             if (subs && (s = g->cell_sub[cell]) >= 0) {
                 /* t0: where the walk entered this cell. Most rays that
                  * cross such a cell miss its sub-grid's box (shrunk to its
-                 * primitives): clipped here, before the walk is called. */
+                 * primitives), and the clip tells before a call. */
                 const GridLevel *S = &g->sub[s];
                 double s0 = t0 - q->slack, s1 = texit + q->slack;
                 if (clip(S->lo, S->hi, r, &s0, &s1) && walk_level(g, S, r, s0, s1, q, 0)) return 1;
@@ -484,7 +482,7 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
 static int query(const Grid *g, const Ray *r, uint32_t hint, Query *q)
 {
     uint32_t p;
-    double m = v3_maxabs(r->o);
+    double m = v3_maxabs(r->o), ta, tb;
     q->wide = g->float_unsafe || m > GRID_FLOAT_MAX;
     q->found = 0;
     if (hint < g->nprim && take(g, r, hint, q)) return 1;
@@ -499,7 +497,10 @@ static int query(const Grid *g, const Ray *r, uint32_t hint, Query *q)
     /* Float hit distances are off by a few ulps of the coordinates
      * involved: walks reach this far beyond their range. */
     q->slack = (m + g->maxabs) * GRID_ULPS;
-    return walk_level(g, &g->top, r, q->tmin - q->slack, q->tmax + q->slack, q, 1) || q->found;
+    ta = q->tmin - q->slack;
+    tb = q->tmax + q->slack;
+    return (clip(g->top.lo, g->top.hi, r, &ta, &tb) && walk_level(g, &g->top, r, ta, tb, q, 1)) ||
+           q->found;
 }
 
 int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
@@ -553,6 +554,13 @@ static void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
             hi[k] = s[k] + r;
         }
     }
+}
+
+/* the margin that keeps a primitive in every cell its float hit points can
+ * fall in: hit points are off by ulps of the coordinates */
+static double margin_of(const Grid *g)
+{
+    return g->maxabs * GRID_ULPS;
 }
 
 /* the cells [c0, c1] of level L that the box [lo, hi], widened by the
@@ -623,13 +631,13 @@ static size_t level_cells(const GridLevel *L)
 /* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L its
  * bounds overlap: counting adds one to start[cell], scattering stores P at
  * --start[cell]. Returns the number of cells. */
-static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, double margin,
-                      uint32_t *start, uint32_t *prims, int fill)
+static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *start,
+                      uint32_t *prims, int fill)
 {
     double lo[3], hi[3];
     int c0[3], c1[3], x, y, z;
     prim_bounds(g, p, lo, hi);
-    if (!box_cells(L, lo, hi, margin, c0, c1)) return 0;
+    if (!box_cells(L, lo, hi, margin_of(g), c0, c1)) return 0;
     for (z = c0[2]; z <= c1[2]; z++)
         for (y = c0[1]; y <= c1[1]; y++)
             for (x = c0[0]; x <= c1[0]; x++) {
@@ -673,12 +681,10 @@ static int looks_like_surfaces(const Grid *g)
  * parts, one thread each. A part writes only its own counters, or cells
  * no other part touches, and the parts' results are joined in part order,
  * so the grid is the same bit for bit for any number of threads. */
-#define GRID_BUILD_THREADS  8
 #define GRID_BUILD_MIN      16384       /* fewer primitives: one part */
 
 typedef struct Part {
     Grid     *g;
-    double    margin;
     uint32_t  p0, p1;       /* primitives [p0, p1) */
     size_t    c0, c1;       /* top cells [c0, c1) */
     uint32_t *start;        /* top level: this part's counts, then cursors */
@@ -688,76 +694,62 @@ typedef struct Part {
     double   *sph;          /* reorder: the spheres in the new order */
 } Part;
 
-typedef struct Job {
-    void (*fn)(Part *);
-    Part *part;
-} Job;
-
-static void *job_main(void *arg)
+/* the box [lo, hi]: empty, or grown to hold [a - m, b + m] */
+static void box_empty(double lo[3], double hi[3])
 {
-    Job *j = arg;
-    j->fn(j->part);
-    return NULL;
-}
-
-/* FN on parts 0 .. N-1: part 0 on this thread, the others on threads of
- * their own; a part whose thread cannot start runs here afterwards. */
-static void run_parts(void (*fn)(Part *), Part *part, int n)
-{
-    pthread_t tid[GRID_BUILD_THREADS];
-    Job job[GRID_BUILD_THREADS];
-    int started[GRID_BUILD_THREADS], k;
-    for (k = 1; k < n; k++) {
-        job[k].fn = fn;
-        job[k].part = &part[k];
-        started[k] = pthread_create(&tid[k], NULL, job_main, &job[k]) == 0;
-    }
-    fn(&part[0]);
-    for (k = 1; k < n; k++) {
-        if (started[k]) pthread_join(tid[k], NULL);
-        else fn(&part[k]);
-    }
-}
-
-static void part_bounds(Part *pt)
-{
-    uint32_t p;
     int k;
     for (k = 0; k < 3; k++) {
-        pt->lo[k] = INFINITY;
-        pt->hi[k] = -INFINITY;
+        lo[k] = INFINITY;
+        hi[k] = -INFINITY;
     }
+}
+
+static void box_add(double lo[3], double hi[3], const double a[3], const double b[3], double m)
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        if (a[k] - m < lo[k]) lo[k] = a[k] - m;
+        if (b[k] + m > hi[k]) hi[k] = b[k] + m;
+    }
+}
+
+static void *part_bounds(void *arg)
+{
+    Part *pt = arg;
+    uint32_t p;
+    box_empty(pt->lo, pt->hi);
     for (p = pt->p0; p < pt->p1; p++) {
         double lo[3], hi[3];
         prim_bounds(pt->g, p, lo, hi);
-        for (k = 0; k < 3; k++) {
-            if (lo[k] < pt->lo[k]) pt->lo[k] = lo[k];
-            if (hi[k] > pt->hi[k]) pt->hi[k] = hi[k];
-        }
+        box_add(pt->lo, pt->hi, lo, hi, 0);
     }
+    return NULL;
 }
 
 /* counts into the part's own array; stops past UINT32_MAX references,
  * which fails the build */
-static void part_count_top(Part *pt)
+static void *part_count_top(void *arg)
 {
+    Part *pt = arg;
     uint32_t p;
     pt->refs = 0;
     for (p = pt->p0; p < pt->p1 && pt->refs <= UINT32_MAX; p++)
-        pt->refs += place(pt->g, &pt->g->top, p, pt->margin, pt->start, NULL, 0);
+        pt->refs += place(pt->g, &pt->g->top, p, pt->start, NULL, 0);
+    return NULL;
 }
 
 /* backwards, so that each cell's share of the part stays ascending */
-static void part_scatter_top(Part *pt)
+static void *part_scatter_top(void *arg)
 {
+    Part *pt = arg;
     uint32_t p;
     for (p = pt->p1; p-- > pt->p0;)
-        place(pt->g, &pt->g->top, p, pt->margin, pt->start, pt->g->cell_prims, 1);
+        place(pt->g, &pt->g->top, p, pt->start, pt->g->cell_prims, 1);
+    return NULL;
 }
 
 /* A dense top cell's sub-grid: the cell's box shrunk to its primitives. */
-static void sub_level(const Grid *g, const GridLevel *top, size_t c, double margin,
-                      GridLevel *L)
+static void sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *L)
 {
     const uint32_t *p = g->cell_prims + g->cell_start[c], *end = g->cell_prims + g->cell_start[c + 1];
     size_t n = (size_t)(end - p), rest = c;
@@ -767,17 +759,11 @@ static void sub_level(const Grid *g, const GridLevel *top, size_t c, double marg
     rest /= (size_t)top->n[0];
     idx[1] = (int)(rest % (size_t)top->n[1]);
     idx[2] = (int)(rest / (size_t)top->n[1]);
-    for (k = 0; k < 3; k++) {
-        blo[k] = INFINITY;
-        bhi[k] = -INFINITY;
-    }
+    box_empty(blo, bhi);
     for (; p < end; p++) {
         double lo[3], hi[3];
         prim_bounds(g, *p, lo, hi);
-        for (k = 0; k < 3; k++) {
-            if (lo[k] - margin < blo[k]) blo[k] = lo[k] - margin;
-            if (hi[k] + margin > bhi[k]) bhi[k] = hi[k] + margin;
-        }
+        box_add(blo, bhi, lo, hi, margin_of(g));
     }
     for (k = 0; k < 3; k++) {
         double clo = top->lo[k] + idx[k] * top->cell[k];
@@ -788,12 +774,14 @@ static void sub_level(const Grid *g, const GridLevel *top, size_t c, double marg
     choose_resolution(L, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
 }
 
-static void part_sub_levels(Part *pt)
+static void *part_sub_levels(void *arg)
 {
+    Part *pt = arg;
     Grid *g = pt->g;
     size_t c;
     for (c = pt->c0; c < pt->c1; c++)
-        if (g->cell_sub[c] >= 0) sub_level(g, &g->top, c, pt->margin, &g->sub[g->cell_sub[c]]);
+        if (g->cell_sub[c] >= 0) sub_level(g, &g->top, c, &g->sub[g->cell_sub[c]]);
+    return NULL;
 }
 
 /* The references of top cell C, [*p, *end). The top level's end is read
@@ -805,8 +793,9 @@ static void top_refs(const Grid *g, size_t c, size_t ntop, const uint32_t **p, c
     *end = g->cell_prims + (c + 1 < ntop ? g->cell_start[c + 1] : g->nrefs);
 }
 
-static void part_count_subs(Part *pt)
+static void *part_count_subs(void *arg)
 {
+    Part *pt = arg;
     Grid *g = pt->g;
     size_t c, ntop = level_cells(&g->top);
     pt->refs = 0;
@@ -814,20 +803,23 @@ static void part_count_subs(Part *pt)
         const uint32_t *p, *end;
         if (g->cell_sub[c] < 0) continue;
         for (top_refs(g, c, ntop, &p, &end); p < end; p++)
-            pt->refs += place(g, &g->sub[g->cell_sub[c]], *p, pt->margin, g->cell_start, NULL, 0);
+            pt->refs += place(g, &g->sub[g->cell_sub[c]], *p, g->cell_start, NULL, 0);
     }
+    return NULL;
 }
 
-static void part_scatter_subs(Part *pt)
+static void *part_scatter_subs(void *arg)
 {
+    Part *pt = arg;
     Grid *g = pt->g;
     size_t c, ntop = level_cells(&g->top);
     for (c = pt->c0; c < pt->c1; c++) {
         const uint32_t *p, *q;
         if (g->cell_sub[c] < 0) continue;
         for (top_refs(g, c, ntop, &p, &q); q-- > p;)
-            place(g, &g->sub[g->cell_sub[c]], *q, pt->margin, g->cell_start, g->cell_prims, 1);
+            place(g, &g->sub[g->cell_sub[c]], *q, g->cell_start, g->cell_prims, 1);
     }
+    return NULL;
 }
 
 /* Top cells split into N parts of about equal references. */
@@ -861,7 +853,7 @@ static int build_subgrids(Grid *g, Part *part, int nparts, uint32_t dense)
     g->sub = mem_alloc(g->nsub * sizeof *g->sub);
     if (g->sub == NULL) return -1;
     split_cells(g, part, nparts);
-    run_parts(part_sub_levels, part, nparts);
+    par_run(part_sub_levels, part, sizeof *part, nparts);
     /* the sub-grids' cells follow the top level's, in top-cell order */
     for (i = 0; i < g->nsub; i++) {
         g->sub[i].first = (uint32_t)total_cells;
@@ -875,7 +867,7 @@ static int build_subgrids(Grid *g, Part *part, int nparts, uint32_t dense)
      * the top level's end), turn the counts into ends, then scatter each
      * top cell's list backwards so that each cell stays ascending. */
     memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);
-    run_parts(part_count_subs, part, nparts);
+    par_run(part_count_subs, part, sizeof *part, nparts);
     for (k = 0; k < nparts; k++) total_refs += part[k].refs;
     if (total_refs > UINT32_MAX) return -1;
     for (i = ntop + 1; i < total_cells; i++) start[i] += start[i - 1];
@@ -883,7 +875,7 @@ static int build_subgrids(Grid *g, Part *part, int nparts, uint32_t dense)
     prims = mem_realloc(g->cell_prims, (size_t)total_refs * sizeof *prims);
     if (prims == NULL) return -1;
     g->cell_prims = prims;
-    run_parts(part_scatter_subs, part, nparts);
+    par_run(part_scatter_subs, part, sizeof *part, nparts);
     g->ncells = total_cells;
     g->nrefs = (size_t)total_refs;
     return 0;
@@ -896,17 +888,17 @@ static int build_top(Grid *g, Part *part, int nparts)
 {
     uint64_t run = 0;
     size_t c;
-    int k;
-    part[0].start = g->cell_start;
+    int k, rc = -1;
+    part[0].start = g->cell_start;      /* part 0 counts into the grid's own */
     for (k = 1; k < nparts; k++) {
         part[k].start = mem_alloc(g->ncells * sizeof *part[k].start);
-        if (part[k].start == NULL) return -1;
+        if (part[k].start == NULL) goto out;
         memset(part[k].start, 0, g->ncells * sizeof *part[k].start);
     }
     memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
-    run_parts(part_count_top, part, nparts);
+    par_run(part_count_top, part, sizeof *part, nparts);
     for (k = 0; k < nparts; k++) run += part[k].refs;
-    if (run > UINT32_MAX) return -1;
+    if (run > UINT32_MAX) goto out;
     g->nrefs = (size_t)run;
     run = 0;
     for (c = 0; c < g->ncells; c++) {
@@ -921,13 +913,15 @@ static int build_top(Grid *g, Part *part, int nparts)
     }
     g->cell_start[g->ncells] = (uint32_t)run;
     g->cell_prims = mem_alloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
-    if (g->cell_prims == NULL) return -1;
-    run_parts(part_scatter_top, part, nparts);
-    for (k = 1; k < nparts; k++) {
-        mem_free(part[k].start);
+    if (g->cell_prims == NULL) goto out;
+    par_run(part_scatter_top, part, sizeof *part, nparts);
+    rc = 0;
+out:
+    for (k = 0; k < nparts; k++) {
+        if (k > 0) mem_free(part[k].start);
         part[k].start = NULL;
     }
-    return 0;
+    return rc;
 }
 
 /* Clouds of primitives written in no order in space (random points, say)
@@ -966,11 +960,11 @@ static uint32_t curve_key(const Grid *g, uint32_t p)
 }
 
 /* A[0..N) (key << 32 | number) in key order, equal keys in number order:
- * least significant digit first, 3 passes of 10 bits. The result is in
- * *A, which may have become the other buffer; -1 when out of memory. */
-static int sort_keys(uint64_t **a, size_t n)
+ * least significant digit first, 3 passes of 10 bits through a scratch
+ * buffer; -1 when out of memory. */
+static int sort_keys(uint64_t *a, size_t n)
 {
-    uint64_t *src = *a, *dst = mem_alloc((n ? n : 1) * sizeof *dst), *t;
+    uint64_t *src = a, *dst = mem_alloc((n ? n : 1) * sizeof *dst), *t;
     size_t count[1u << GRID_SORT_BITS];
     int pass;
     if (dst == NULL) return -1;
@@ -990,20 +984,23 @@ static int sort_keys(uint64_t **a, size_t n)
         src = dst;
         dst = t;
     }
-    mem_free(dst);
-    *a = src;
+    if (src != a) memcpy(a, src, n * sizeof *a);       /* an odd number of passes */
+    mem_free(src != a ? src : dst);
     return 0;
 }
 
-static void part_keys(Part *pt)
+static void *part_keys(void *arg)
 {
+    Part *pt = arg;
     uint32_t i;
     for (i = pt->p0; i < pt->p1; i++) pt->key[i] = (uint64_t)curve_key(pt->g, i) << 32 | i;
+    return NULL;
 }
 
 /* the new order's triangles and spheres, from the sorted keys */
-static void part_gather(Part *pt)
+static void *part_gather(void *arg)
 {
+    Part *pt = arg;
     Grid *g = pt->g;
     const uint32_t nt = g->ntri;
     uint32_t i;
@@ -1015,33 +1012,27 @@ static void part_gather(Part *pt)
         else
             memcpy(pt->sph + 4 * (size_t)(i - nt), g->sph + 4 * (size_t)(from - nt), 4 * sizeof *pt->sph);
     }
+    return NULL;
 }
 
 static int reorder(Grid *g, Part *part, int nparts)
 {
     const uint32_t n = g->nprim, nt = g->ntri, ns = n - nt;
-    uint64_t *key = mem_alloc((size_t)n * sizeof *key), *tkey = NULL, *skey = NULL;
+    uint64_t *key = mem_alloc((size_t)n * sizeof *key);
     double *sph = NULL;
     int k, rc = -1;
     if (key == NULL) return -1;
     for (k = 0; k < nparts; k++) part[k].key = key;
-    run_parts(part_keys, part, nparts);
+    par_run(part_keys, part, sizeof *part, nparts);
     /* triangles and spheres each among themselves: the spheres' numbers
      * stay after the triangles' */
-    tkey = mem_alloc((nt ? (size_t)nt : 1) * sizeof *tkey);
-    skey = mem_alloc((ns ? (size_t)ns : 1) * sizeof *skey);
-    if (tkey == NULL || skey == NULL) goto out;
-    memcpy(tkey, key, (size_t)nt * sizeof *tkey);
-    memcpy(skey, key + nt, (size_t)ns * sizeof *skey);
-    if (sort_keys(&tkey, nt) != 0 || sort_keys(&skey, ns) != 0) goto out;
-    memcpy(key, tkey, (size_t)nt * sizeof *key);
-    memcpy(key + nt, skey, (size_t)ns * sizeof *key);
+    if (sort_keys(key, nt) != 0 || sort_keys(key + nt, ns) != 0) goto out;
     g->id = mem_alloc((size_t)n * sizeof *g->id);
     g->tri_own = mem_alloc((nt ? (size_t)nt : 1) * 9 * sizeof *g->tri_own);
     sph = mem_alloc((ns ? (size_t)ns : 1) * 4 * sizeof *sph);
     if (g->id == NULL || g->tri_own == NULL || sph == NULL) goto out;
     for (k = 0; k < nparts; k++) part[k].sph = sph;
-    run_parts(part_gather, part, nparts);
+    par_run(part_gather, part, sizeof *part, nparts);
     mem_free(g->sph);
     g->sph = sph;
     sph = NULL;
@@ -1050,14 +1041,12 @@ static int reorder(Grid *g, Part *part, int nparts)
 out:
     mem_free(sph);
     mem_free(key);
-    mem_free(tkey);
-    mem_free(skey);
     return rc;
 }
 
 int grid_build(Grid *g, const Scene *sc, int brute, int threads)
 {
-    Part part[GRID_BUILD_THREADS];
+    Part part[PAR_MAX];
     uint32_t s;
     uint32_t dense;
     int k, nparts = 1, ok = 0;
@@ -1067,10 +1056,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     g->ntri = sc->ntri;
     g->tri_v = sc->tri_v;
     g->brute = brute;
-    if ((uint64_t)sc->ntri + sc->nsph > UINT32_MAX) {
-        errno = ENOMEM;
-        return -1;
-    }
+    if ((uint64_t)sc->ntri + sc->nsph > UINT32_MAX) goto done;
     g->nprim = sc->ntri + sc->nsph;
     g->sph = mem_alloc((sc->nsph ? sc->nsph : 1) * 4 * sizeof *g->sph);
     if (g->sph == NULL) goto done;
@@ -1082,22 +1068,15 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     }
     if (g->nprim == 0) return 0;
     nparts = threads < 1 || g->nprim < GRID_BUILD_MIN ? 1
-           : threads > GRID_BUILD_THREADS ? GRID_BUILD_THREADS : threads;
+           : threads > PAR_MAX ? PAR_MAX : threads;
     for (k = 0; k < nparts; k++) {
         part[k].g = g;
         part[k].p0 = (uint32_t)((uint64_t)g->nprim * (uint64_t)k / (uint64_t)nparts);
         part[k].p1 = (uint32_t)((uint64_t)g->nprim * (uint64_t)(k + 1) / (uint64_t)nparts);
     }
-    run_parts(part_bounds, part, nparts);
-    for (k = 0; k < 3; k++) {
-        int i;
-        g->top.lo[k] = part[0].lo[k];
-        g->top.hi[k] = part[0].hi[k];
-        for (i = 1; i < nparts; i++) {
-            if (part[i].lo[k] < g->top.lo[k]) g->top.lo[k] = part[i].lo[k];
-            if (part[i].hi[k] > g->top.hi[k]) g->top.hi[k] = part[i].hi[k];
-        }
-    }
+    par_run(part_bounds, part, sizeof *part, nparts);
+    box_empty(g->top.lo, g->top.hi);
+    for (k = 0; k < nparts; k++) box_add(g->top.lo, g->top.hi, part[k].lo, part[k].hi, 0);
     for (k = 0; k < 3; k++) {
         double m = fabs(g->top.lo[k]) > fabs(g->top.hi[k]) ? fabs(g->top.lo[k]) : fabs(g->top.hi[k]);
         if (m > g->maxabs) g->maxabs = m;
@@ -1123,12 +1102,8 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);
     g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
     if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
-    /* The margin keeps a primitive in every cell its float hit points can
-     * fall in: hit points are off by ulps of the coordinates. */
-    for (k = 0; k < nparts; k++) part[k].margin = g->maxabs * GRID_ULPS;
     ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0;
 done:
-    for (k = 1; k < nparts; k++) mem_free(part[k].start);
     if (ok) return 0;
     grid_free(g);
     errno = ENOMEM;

@@ -91,7 +91,7 @@ void *mem_realloc(void *p, size_t n)
         memcpy(q, p, b->size < n ? b->size : n);
         munmap(b, old);
         return q;
-#endif
+#else
         q = mremap(b, old, size, MREMAP_MAYMOVE);
         if (q == MAP_FAILED) return NULL;
         hint(q, size);
@@ -100,6 +100,7 @@ void *mem_realloc(void *p, size_t n)
         b->mapped = size;
         b->size = n;
         return (char *)q + MEM_HEADER;
+#endif
     }
     if (n >= MEM_MAP_MIN) {          /* outgrows malloc: move to a mapping */
         void *q = mem_alloc(n);

@@ -9,7 +9,6 @@
 #include <fcntl.h>
 #include <limits.h>
 #include <math.h>
-#include <pthread.h>
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
@@ -18,6 +17,7 @@
 #include <unistd.h>
 
 #include "mem.h"
+#include "par.h"
 #include "vec.h"
 
 /* the warnings a part of the file met, kept to be shown in line order */
@@ -1144,7 +1144,7 @@ fail:
 /* the line pass on several threads                                   */
 
 /* A file from PARSE_SPLIT_MIN bytes up is cut at line ends into one part
- * per thread (at most PARSE_PARTS). Each part first counts its lines and
+ * per thread (at most PAR_MAX). Each part first counts its lines and
  * its S and T entries; then the spheres and triangles arrays are made at
  * their full size and each part reads its lines into its own slice of
  * them, numbered and placed as one pass would; materials, cameras and
@@ -1154,14 +1154,12 @@ fail:
  * dropped and the file is read again by one pass, which says it all in
  * line order. */
 #define PARSE_SPLIT_MIN ((size_t)4 << 20)
-#define PARSE_PARTS     8
 
 typedef struct Part {
     Lexer         lx;       /* line: the lines before the part */
     WarnLog       log;
-    Builder       b;
+    Builder       b;        /* cap_sph, cap_tri: the S and T lines counted */
     Scene         sc;       /* spheres and triangles: slices */
-    uint32_t      nsph, ntri;
     unsigned long lines;
 } Part;
 
@@ -1175,8 +1173,8 @@ static void *part_count(void *arg)
         const char *nl = memchr(p, '\n', (size_t)(end - p)), *q = p;
         while (is_blank(*q)) q++;
         if ((*q == 'S' || *q == 'T') && ends_field(q[1], 0)) {
-            if (*q == 'S') pt->nsph++;
-            else pt->ntri++;
+            if (*q == 'S') pt->b.cap_sph++;
+            else pt->b.cap_tri++;
         }
         pt->lines++;
         p = nl != NULL ? nl + 1 : end;
@@ -1189,20 +1187,6 @@ static void *part_read(void *arg)
     Part *pt = arg;
     parse_lines(&pt->lx, &pt->b);
     return NULL;
-}
-
-/* FN on parts 0 .. N-1, part 0 here and the others on threads of their
- * own (or here, after it, when a thread cannot start) */
-static void run_parts(void *(*fn)(void *), Part *part, int n)
-{
-    pthread_t tid[PARSE_PARTS];
-    int started[PARSE_PARTS], k;
-    for (k = 1; k < n; k++) started[k] = pthread_create(&tid[k], NULL, fn, &part[k]) == 0;
-    fn(&part[0]);
-    for (k = 1; k < n; k++) {
-        if (started[k]) pthread_join(tid[k], NULL);
-        else fn(&part[k]);
-    }
 }
 
 /* DST[N ..] = SRC[0 .. M), DST grown to N + M elements; *FAIL on failure */
@@ -1220,7 +1204,7 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
 {
     Scene *sc = b->sc, all;
     Part *part;
-    int n = threads < PARSE_PARTS ? threads : PARSE_PARTS, k, ok = 1, fail = 0, done = 0;
+    int n = threads < PAR_MAX ? threads : PAR_MAX, k, ok = 1, fail = 0, done = 0;
     size_t len = (size_t)(lx->end - lx->p);
     const char *at = lx->p;
     uint64_t nsph = 0, ntri = 0;
@@ -1244,13 +1228,16 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
         part[k].b.fixed = 1;
         at = to;
     }
-    run_parts(part_count, part, n);
+    par_run(part_count, part, sizeof *part, n);
     for (k = 0; k < n; k++) {
-        nsph += part[k].nsph;
-        ntri += part[k].ntri;
+        nsph += part[k].b.cap_sph;
+        ntri += part[k].b.cap_tri;
     }
     memset(&all, 0, sizeof all);
-    if (nsph > UINT32_MAX || ntri > UINT32_MAX) goto out;
+    /* An S line takes 11 bytes at least ("S(0 0 0)1 0"), a T line 23: more
+     * counted than that is a file of errors, for the one pass (which stops
+     * at the 21st) rather than arrays at its size. */
+    if (nsph > UINT32_MAX || ntri > UINT32_MAX || 11 * nsph + 23 * ntri > len) goto out;
     if (nsph > 0) {
         all.sph_x = mem_alloc(nsph * sizeof *all.sph_x);
         all.sph_y = mem_alloc(nsph * sizeof *all.sph_y);
@@ -1281,18 +1268,16 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
             pt->sc.tri_v = all.tri_v + 9 * ntri;
             pt->sc.tri_mat = all.tri_mat + ntri;
         }
-        pt->b.cap_sph = pt->nsph;
-        pt->b.cap_tri = pt->ntri;
         pt->b.ntri_written = (uint32_t)ntri;
         pt->lx.line = lines;
-        nsph += pt->nsph;
-        ntri += pt->ntri;
+        nsph += pt->b.cap_sph;
+        ntri += pt->b.cap_tri;
         lines += pt->lines;
     }
-    run_parts(part_read, part, n);
+    par_run(part_read, part, sizeof *part, n);
     for (k = 0; k < n; k++) {
         const Part *pt = &part[k];
-        if (pt->lx.nerrors > 0 || pt->lx.fatal || pt->sc.nsph != pt->nsph || pt->sc.ntri != pt->ntri)
+        if (pt->lx.nerrors > 0 || pt->lx.fatal || pt->sc.nsph != pt->b.cap_sph || pt->sc.ntri != pt->b.cap_tri)
             ok = 0;
         ng += pt->b.ng;
     }
@@ -1331,19 +1316,12 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
     *sc = all;
     memset(&all, 0, sizeof all);
     done = 1;
-    b->ng = 1;
-    b->ntri_written = sc->ntri;
-    b->cap_sph = sc->nsph;
-    b->cap_tri = sc->ntri;
-    b->cap_mat = sc->nmat;
-    b->cap_cam = sc->ncam;
-    b->cap_light = sc->nlight;
+    b->ng = 1;                          /* the checks read no more of B */
     for (k = 0; k < n; k++) {           /* the warnings, in line order */
         int i;
         for (i = 0; i < part[k].log.n; i++) warning_at(lx, part[k].log.line[i], "%s", part[k].log.msg[i]);
         lx->nwarnings += part[k].lx.nwarnings - part[k].log.n;
     }
-    lx->line = lines;
 out:
     for (k = 0; k < n; k++) {           /* what the parts own */
         mem_free(part[k].b.mat_line);

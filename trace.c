@@ -139,11 +139,13 @@ static Vec3 trace_ray(Tracer *tr, Vec3 o, Vec3 d, int k, int level)
     return shade(tr, &ray, &s, k, level);
 }
 
-/* the direct light of every point light at S, seen along D: §7's sum */
-static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 d, Vec3 nf)
+/* the direct light of every point light at S, seen along D: §7's sum; PO
+ * is S's point moved off the surface along NF, where shadow rays start */
+static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 po,
+                                  Vec3 d, Vec3 nf)
 {
     const Scene *sc = tr->sc;
-    Vec3 L = v3(0, 0, 0), po = v3_madd(s->p, nf, s->eps), view = v3_scale(d, -1);
+    Vec3 L = v3(0, 0, 0), view = v3_scale(d, -1);
     Vec3 kd = v3_load(m->diffuse), ks = v3_load(m->specular);
     uint32_t j;
     for (j = 0; j < sc->nlight; j++) {
@@ -184,11 +186,12 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
     double dn = v3_dot(d, s->n), dnf = dn < 0 ? dn : -dn;    /* d . nf, exactly */
     Vec3 nf = dn < 0 ? s->n : v3_scale(s->n, -1);
     if (dn < 0 || !m->transparent) {          /* entering, or opaque */
+        Vec3 po = v3_madd(s->p, nf, s->eps);
         L = v3_add(v3_mul(v3_load(m->ambient), v3_load(sc->ambient)),
-                   direct_light(tr, m, s, d, nf));
+                   direct_light(tr, m, s, po, d, nf));
         if (k < sc->max_depth && m->reflective) {
             Vec3 rd = v3_norm(v3_madd(d, nf, -2 * dnf));
-            Vec3 c = trace_ray(tr, v3_madd(s->p, nf, s->eps), rd, k + 1, level + 1);
+            Vec3 c = trace_ray(tr, po, rd, k + 1, level + 1);
             L = v3_add(L, v3_mul(v3_load(m->reflection), c));
         }
         if (m->transparent && k < sc->max_depth && refract(d, nf, 1.0 / m->refr_index, &t)) {

@@ -864,7 +864,7 @@ static void test_nul(void)
     enum { LINES = 9000 };
     static const size_t at[] = {0, 1, 30, 65535, 65536, 65537, 131071, 131072, 131073,
                                 150000, 0 /* the last byte, below */};
-    size_t cap = LINES * 40, len = 0, k;
+    size_t cap = LINES * 64, len = 0, k;
     char *text = malloc(cap), *diag = malloc(DIAG_CAP);
     int bom, i;
     if (text == NULL || diag == NULL) {

@@ -6,14 +6,15 @@
 # seeds are copied in on every run, nothing is overwritten) and merged down to
 # the inputs that add coverage after it; a crash, hang or failed invariant
 # stops the run and is written to tests/fuzz/artifacts/.
-FUZZ_CC      = clang
+FUZZ_CC      ?= clang
 FUZZ_SECONDS ?= 60
 FUZZ_CFLAGS  = -std=c99 -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
-FUZZ_OPTS    = -max_len=65536 -timeout=10 -rss_limit_mb=2048 -dict=tests/fuzz/scene.dict \
+FUZZ_LIMITS  = -max_len=65536 -timeout=10 -rss_limit_mb=2048
+FUZZ_OPTS    = $(FUZZ_LIMITS) -dict=tests/fuzz/scene.dict \
                -artifact_prefix=tests/fuzz/artifacts/ -print_final_stats=1
 
-tests/fuzz/fuzz_scene: tests/fuzz/fuzz_scene.c scene.c mem.c scene.h mem.h vec.h
-	$(FUZZ_CC) $(FUZZ_CFLAGS) -I. -o $@ tests/fuzz/fuzz_scene.c scene.c mem.c -lm
+tests/fuzz/fuzz_scene: tests/fuzz/fuzz_scene.c scene.c mem.c par.c scene.h mem.h par.h vec.h
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -I. -o $@ tests/fuzz/fuzz_scene.c scene.c mem.c par.c -lm -lpthread
 
 fuzz: tests/fuzz/fuzz_scene
 	@mkdir -p tests/fuzz/corpus tests/fuzz/artifacts
@@ -24,7 +25,7 @@ fuzz: tests/fuzz/fuzz_scene
 	tests/fuzz/fuzz_scene $(FUZZ_OPTS) -max_total_time=$(FUZZ_SECONDS) tests/fuzz/corpus
 	@# libFuzzer keeps every input it ever added: keep those that add coverage
 	rm -rf tests/fuzz/corpus.new && mkdir tests/fuzz/corpus.new
-	tests/fuzz/fuzz_scene -merge=1 -max_len=65536 -timeout=10 -rss_limit_mb=2048 \
+	tests/fuzz/fuzz_scene -merge=1 $(FUZZ_LIMITS) \
 	    tests/fuzz/corpus.new tests/fuzz/corpus 2>tests/fuzz/artifacts/merge.log
 	rm -rf tests/fuzz/corpus && mv tests/fuzz/corpus.new tests/fuzz/corpus
 

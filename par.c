@@ -1,0 +1,18 @@
+/* par.c - see par.h. */
+#include "par.h"
+
+#include <pthread.h>
+
+void par_run(void *(*fn)(void *), void *parts, size_t size, int n)
+{
+    pthread_t tid[PAR_MAX];
+    int started[PAR_MAX], k;
+    char *p = parts;
+    if (n > PAR_MAX) n = PAR_MAX;
+    for (k = 1; k < n; k++) started[k] = pthread_create(&tid[k], NULL, fn, p + (size_t)k * size) == 0;
+    fn(p);
+    for (k = 1; k < n; k++) {
+        if (started[k]) pthread_join(tid[k], NULL);
+        else fn(p + (size_t)k * size);
+    }
+}
