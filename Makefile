@@ -5,7 +5,7 @@ override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
 OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o par.o
 LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o par.o
-TESTS    = tests/test_scene tests/test_trace
+TESTS    = tests/test_scene tests/test_trace tests/test_mem
 TOOLS    = tests/ppmdiff
 
 all: raytracer

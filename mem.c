@@ -1,6 +1,6 @@
-/* mem.c - big buffers: own mappings, populated, with a huge-page hint on
- * Linux; plain malloc elsewhere. Each block starts with a header saying
- * which. */
+/* mem.c - big buffers: own mappings, populated, on huge pages where Linux
+ * has them; plain malloc elsewhere. A header just before each block's data
+ * says which. */
 #if defined(__linux__)
 #define _GNU_SOURCE            /* mremap; MAP_ANONYMOUS, MADV_* */
 #endif
@@ -11,39 +11,85 @@
 #include <string.h>
 #if defined(__linux__)
 #include <sys/mman.h>
+#include <unistd.h>
 #endif
 
-#define MEM_HEADER 64                    /* keeps the data 64-byte aligned */
+#define MEM_HEADER 64                    /* keeps malloc's alignment */
 #define MEM_MAP_MIN ((size_t)64 << 10)   /* smaller blocks come from malloc */
+#define MEM_HUGE ((size_t)2 << 20)       /* a huge page, where the system has them */
 
 typedef struct Block {
     size_t mapped;                       /* size of the mapping; 0: malloc'd */
     size_t size;                         /* bytes asked for */
 } Block;
 
+static Block *header(void *data) { return (Block *)((char *)data - MEM_HEADER); }
+
 #if defined(__linux__) && defined(MAP_ANONYMOUS) && defined(MREMAP_MAYMOVE)
 #define MEM_MAPS 1
+/* ThreadSanitizer does not see mremap give up the old pages: when another
+ * thread's mapping takes their addresses, it reports a race with this one.
+ * There, blocks grow by copying. */
+#ifdef __SANITIZE_THREAD__
+#define COPY_ALWAYS 1
+#else
+#define COPY_ALWAYS 0
+#endif
+
+/* A mapped block: one page for the header (at its end, just before the
+ * data), then the data, which starts on a huge-page boundary. A huge page
+ * covers only an aligned 2 MB of a mapping; so placed, data of 2^k bytes is
+ * all huge pages, where a header in front would push its last bytes into a
+ * huge page of their own, and a mapping where the kernel puts it (at a page
+ * boundary) would lose one at each end. */
+static size_t page_size(void)
+{
+    long s = sysconf(_SC_PAGESIZE);
+    return s >= MEM_HEADER ? (size_t)s : 4096;
+}
+
 static size_t map_size(size_t n)
 {
-    const size_t page = 4096;
-    return (n + MEM_HEADER + page - 1) & ~(page - 1);
+    const size_t page = page_size();
+    return page + ((n + page - 1) & ~(page - 1));
 }
 
-static void hint(void *p, size_t size)
+static char *base_of(void *data) { return (char *)data - page_size(); }
+
+/* A fresh mapping of SIZE bytes whose data (from its second page) starts
+ * on a huge-page boundary; the spare head and tail are given back. Where
+ * there is no room for the spare (a limit on the address space), one
+ * where the kernel puts it. NULL when there is no room at all. */
+static char *map_aligned(size_t size)
+{
+    size_t head;
+    char *p = MAP_FAILED;
+    if (size <= SIZE_MAX - MEM_HUGE)
+        p = mmap(NULL, size + MEM_HUGE, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) {
+        p = mmap(NULL, size, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+        return p == MAP_FAILED ? NULL : p;
+    }
+    head = (MEM_HUGE - ((uintptr_t)p + page_size()) % MEM_HUGE) % MEM_HUGE;
+    if (head > 0) munmap(p, head);
+    munmap(p + head + size, MEM_HUGE - head);
+    return p + head;
+}
+
+/* The pages [FROM, SIZE) of the mapping at BASE, fresh: their page tables
+ * made in one call rather than a fault per page. The whole mapping is
+ * marked for huge pages (a mapping with parts marked and parts not is
+ * several to the kernel, and mremap moves only one). Each call is a hint:
+ * its failure changes nothing. */
+static void prepare(char *base, size_t from, size_t size)
 {
 #if defined(MADV_HUGEPAGE)
-    madvise(p, size, MADV_HUGEPAGE);     /* a hint: its failure changes nothing */
-#else
-    (void)p; (void)size;
+    madvise(base, size, MADV_HUGEPAGE);
 #endif
-}
-
-static void populate(void *p, size_t size)
-{
 #if defined(MADV_POPULATE_WRITE)
-    madvise(p, size, MADV_POPULATE_WRITE);
+    madvise(base + from, size - from, MADV_POPULATE_WRITE);
 #else
-    (void)p; (void)size;
+    (void)base; (void)from; (void)size;
 #endif
 }
 #endif
@@ -55,14 +101,14 @@ void *mem_alloc(size_t n)
 #ifdef MEM_MAPS
     if (n >= MEM_MAP_MIN) {
         size_t size = map_size(n);
-        void *p = mmap(NULL, size, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
-        if (p == MAP_FAILED) return NULL;
-        hint(p, size);
-        populate(p, size);
-        b = p;
+        char *p = map_aligned(size);
+        if (p == NULL) return NULL;
+        prepare(p, 0, size);
+        p += page_size();
+        b = header(p);
         b->mapped = size;
         b->size = n;
-        return (char *)p + MEM_HEADER;
+        return p;
     }
 #endif
     b = malloc(n + MEM_HEADER);
@@ -77,30 +123,43 @@ void *mem_realloc(void *p, size_t n)
     Block *b;
     if (p == NULL) return mem_alloc(n);
     if (n > SIZE_MAX - 2 * MEM_MAP_MIN) return NULL;
-    b = (Block *)((char *)p - MEM_HEADER);
+    b = header(p);
 #ifdef MEM_MAPS
     if (b->mapped > 0) {
-        size_t size = map_size(n), old = b->mapped;
-        void *q;
-        if (size == old) return p;
-#ifdef __SANITIZE_THREAD__
-        /* ThreadSanitizer does not see mremap give up the old pages: when
-         * another thread's mapping takes their addresses, it reports a
-         * race with this one. Copy there instead. */
-        if ((q = mem_alloc(n)) == NULL) return NULL;
-        memcpy(q, p, b->size < n ? b->size : n);
-        munmap(b, old);
-        return q;
-#else
-        q = mremap(b, old, size, MREMAP_MAYMOVE);
+        size_t size = map_size(n), old = b->mapped, page = page_size();
+        char *q;
+        if (size == old) {
+            b->size = n;
+            return p;
+        }
+        if (size < old && !COPY_ALWAYS) {
+            q = mremap(base_of(p), old, size, 0);    /* shrinks in place */
+        } else if (COPY_ALWAYS || (old < MEM_HUGE + page && size >= MEM_HUGE + page)) {
+            /* Copied, not moved, when it first reaches a huge page: its
+             * old pages are small ones, and moved they would stay so. */
+            void *c = mem_alloc(n);
+            if (c == NULL) return NULL;
+            memcpy(c, p, b->size < n ? b->size : n);
+            munmap(base_of(p), old);
+            return c;
+        } else if ((q = mremap(base_of(p), old, size, 0)) == MAP_FAILED && size >= MEM_HUGE + page) {
+            /* No room to grow in place: moved whole to a fresh aligned
+             * place, the old (huge) pages at its head; or, where there is
+             * no room for both, wherever the kernel moves it. */
+            char *to = map_aligned(size);
+            if (to != NULL) {
+                q = mremap(base_of(p), old, size, MREMAP_MAYMOVE | MREMAP_FIXED, to);
+                if (q == MAP_FAILED) munmap(to, size);
+            }
+        }
+        if (q == MAP_FAILED) q = mremap(base_of(p), old, size, MREMAP_MAYMOVE);
         if (q == MAP_FAILED) return NULL;
-        hint(q, size);
-        if (size > old) populate((char *)q + old, size - old);
-        b = q;
+        if (size > old) prepare(q, old, size);
+        q += page_size();
+        b = header(q);
         b->mapped = size;
         b->size = n;
-        return (char *)q + MEM_HEADER;
-#endif
+        return q;
     }
     if (n >= MEM_MAP_MIN) {          /* outgrows malloc: move to a mapping */
         void *q = mem_alloc(n);
@@ -120,10 +179,10 @@ void mem_free(void *p)
 {
     Block *b;
     if (p == NULL) return;
-    b = (Block *)((char *)p - MEM_HEADER);
+    b = header(p);
 #ifdef MEM_MAPS
     if (b->mapped > 0) {
-        munmap(b, b->mapped);
+        munmap(base_of(p), b->mapped);
         return;
     }
 #endif

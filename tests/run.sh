@@ -40,7 +40,7 @@ done
 SCENES=$(ls "$T"/scenes/*.txt)
 
 # ---------------------------------------------------------------- unit tests
-for u in test_scene test_trace; do
+for u in test_scene test_trace test_mem; do
     if out=$("$T/$u" 2>&1); then pass "unit $u: $(echo "$out" | tail -n 1)"
     else fail "unit $u" "$(echo "$out" | tail -n 5 | tr '\n' ' ')"; fi
 done
