@@ -688,15 +688,61 @@ static int parse_l(Lexer *lx, Builder *b)
     return 0;
 }
 
+/* The common shape of an entry's fields, read with the cursor in a
+ * register and no message: a vector of three numbers in parentheses,
+ * blanks between fields (no comma), magnitudes within SCENE_MAX_COORD.
+ * NULL where the line is anything else; the entry is then read again by
+ * the full readers, which say what is wrong or take what this does not
+ * (commas, comments, other forms of a field) - the same numbers either
+ * way, from the same conversion. */
+static inline const char *quick_number(const char *p, int in_vector, double *out)
+{
+    int overflow;
+    while (is_blank(*p)) p++;
+    p = scan_number(p, in_vector, out, &overflow);
+    return p != NULL && fabs(*out) <= SCENE_MAX_COORD ? p : NULL;
+}
+
+static inline const char *quick_vec(const char *p, double out[3])
+{
+    while (is_blank(*p)) p++;
+    if (*p != '(') return NULL;
+    if ((p = quick_number(p + 1, 1, &out[0])) == NULL || (p = quick_number(p, 1, &out[1])) == NULL ||
+        (p = quick_number(p, 1, &out[2])) == NULL)
+        return NULL;
+    while (is_blank(*p)) p++;
+    return *p == ')' ? p + 1 : NULL;
+}
+
+/* a material index of 1 to 9 digits (no sign), then the line end */
+static inline const char *quick_index_end(const char *p, int32_t *out)
+{
+    int32_t v = 0;
+    int n = 0;
+    while (is_blank(*p)) p++;
+    for (; is_digit(*p) && n < 9; p++, n++) v = v * 10 + (*p - '0');
+    if (n == 0) return NULL;
+    while (is_blank(*p)) p++;
+    if (!(*p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n'))) return NULL;
+    *out = v;
+    return p;
+}
+
 static int parse_s(Lexer *lx, Builder *b)
 {
     double c[3], r;
     int32_t mat;
-    if (read_coords(lx, 'S', "the centre", c) || read_bounded(lx, 'S', "the radius", &r))
-        return -1;
-    if (!(r > 0))
-        return error_at(lx, lx->line, "S: the radius must be > 0, found %g", r);
-    if (read_int(lx, 'S', "the material index", &mat) || end_entry(lx, 'S')) return -1;
+    const char *p = quick_vec(lx->p, c);
+    if (p != NULL && (p = quick_number(p, 0, &r)) != NULL && r > 0 &&
+        (p = quick_index_end(p, &mat)) != NULL) {
+        lx->p = p;
+    } else {
+        if (read_coords(lx, 'S', "the centre", c) || read_bounded(lx, 'S', "the radius", &r))
+            return -1;
+        if (!(r > 0))
+            return error_at(lx, lx->line, "S: the radius must be > 0, found %g", r);
+        if (read_int(lx, 'S', "the material index", &mat) || end_entry(lx, 'S')) return -1;
+    }
     if (push_sphere(b, c, r, mat) != 0) return out_of_memory(lx);
     return 0;
 }
@@ -717,9 +763,13 @@ static int parse_t(Lexer *lx, Builder *b)
     int32_t mat;
     int k;
     Vec3 a, n;
-    if (read_coords(lx, 'T', "v1", v) || read_coords(lx, 'T', "v2", v + 3) ||
-        read_coords(lx, 'T', "v3", v + 6) ||
-        read_int(lx, 'T', "the material index", &mat) || end_entry(lx, 'T'))
+    const char *p = quick_vec(lx->p, v);
+    if (p != NULL && (p = quick_vec(p, v + 3)) != NULL && (p = quick_vec(p, v + 6)) != NULL &&
+        (p = quick_index_end(p, &mat)) != NULL)
+        lx->p = p;
+    else if (read_coords(lx, 'T', "v1", v) || read_coords(lx, 'T', "v2", v + 3) ||
+             read_coords(lx, 'T', "v3", v + 6) ||
+             read_int(lx, 'T', "the material index", &mat) || end_entry(lx, 'T'))
         return -1;
     for (k = 0; k < 9; k++) f[k] = (float)v[k];
     /* §4: zero area in double from the parsed values; or, once stored in

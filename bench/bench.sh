@@ -15,7 +15,8 @@
 #
 # Scenes are generated into bench/out/ only when missing or made at another
 # SCALE. Each run goes through bench/rss (wall time, peak RSS). Per scene and
-# run the order is ours, peer, peer --packets, so drifts hit all alike. The
+# run the order is ours, previous, peer, peer --packets (ours and previous
+# swapped on even runs), so drifts hit all alike. The
 # table goes to stdout and, as Markdown, to bench/last.md. A program that is
 # missing or fails shows '-'. Exit status: 0, or 1 if ours failed anywhere.
 set -u
@@ -145,13 +146,20 @@ for scene in $SCENES; do
     f=$OUT/$scene.txt
     run=1
     while [ "$run" -le "$RUNS" ]; do
+        # ours and previous take turns to go first: the first after the
+        # peer finds its memory freshly given back (slower to touch on a
+        # virtual machine), the second reuses what the first freed
+        if [ "$HAVE_BASE" = 1 ] && [ $((run % 2)) = 0 ]; then
+            # shellcheck disable=SC2086
+            run_one prev "$BASE" --stats $JOPT -o "$TMP/img" "$f"
+        fi
         if [ "$HAVE_OURS" = 1 ]; then
             # shellcheck disable=SC2086
             run_one ours "$RT" --stats $JOPT -o "$TMP/img" "$f"
         else
             echo "$scene ours 0 - - - - - - - 127" >> "$RES"
         fi
-        if [ "$HAVE_BASE" = 1 ]; then
+        if [ "$HAVE_BASE" = 1 ] && [ $((run % 2)) = 1 ]; then
             # shellcheck disable=SC2086
             run_one prev "$BASE" --stats $JOPT -o "$TMP/img" "$f"
         fi

@@ -904,6 +904,78 @@ static void test_nul(void)
     free(diag);
 }
 
+/* ------------------------------------------------------------------ */
+/* the quick path for S and T                                          */
+
+/* S and T lines of the common shape are read by a quick path, anything
+ * else by the full readers. A comment after the last field sends a line to
+ * the full readers, so each random line is read both ways, and the two
+ * must give the same status, the same messages and the same Scene bit for
+ * bit: numbers in every form (signs, points, exponents, 1-20 digits, ones
+ * that overflow or pass 1e18), blanks and tabs of every width, commas,
+ * material indices with signs, leading zeros or too many digits, CRLF and
+ * a last line with no line end. */
+static int same_scene(const Scene *a, const Scene *b);
+
+static void random_field(uint64_t *st, char *out)
+{
+    int fast;
+    switch (rnd(st, 6)) {
+    case 0:  sprintf(out, "%d", rnd(st, 2000) - 1000); break;
+    case 1:  sprintf(out, "%.*f", rnd(st, 9), (rnd(st, 2000001) - 1000000) / 1000.0); break;
+    case 2:  sprintf(out, "-0.%07d", rnd(st, 10000000)); break;
+    default: random_decimal(st, out, &fast); break;
+    }
+}
+
+static void test_quick_path(void)
+{
+    static const char *const blanks[] = {" ", "  ", "\t", " \t", ""};
+    static const char *const mats[] = {"0", "0", "0", "00", "+0", "-0", "0000000000", "1", "07"};
+    static char a[4096], b[4096], da[DIAG_CAP], db[DIAG_CAP];
+    uint64_t st = UINT64_C(0x2545f4914f6cdd1d);
+    int k, nsame = 0, ngood = 0, nfail = 0;
+    for (k = 0; k < 6000; k++) {
+        char f[10][128], body[2048];
+        const char *eol = rnd(&st, 4) == 0 ? "\r\n" : rnd(&st, 8) == 0 ? "" : "\n";
+        const char *mat = mats[rnd(&st, (int)(sizeof mats / sizeof mats[0]))];
+        int tri = k & 1, nf = tri ? 9 : 4, i, comma = rnd(&st, 8) == 0;
+        size_t n = 0;
+        Scene sa, sb;
+        int ra, rb;
+        for (i = 0; i < nf; i++) random_field(&st, f[i]);
+        /* mostly numbers the quick path takes, so that both paths are used */
+        if (rnd(&st, 3) != 0)
+            for (i = 0; i < nf; i++) sprintf(f[i], "%.*f", rnd(&st, 7), (rnd(&st, 200001) - 100000) / 997.0);
+        n += (size_t)sprintf(body + n, "%c", tri ? 'T' : 'S');
+        for (i = 0; i < (tri ? 3 : 1); i++) {
+            int j;
+            n += (size_t)sprintf(body + n, "%s(%s", blanks[rnd(&st, 4)], blanks[rnd(&st, 5)]);
+            for (j = 0; j < 3; j++)
+                n += (size_t)sprintf(body + n, "%s%s%s", j == 0 ? "" : comma && j == 1 ? "," : blanks[rnd(&st, 4)],
+                                     f[3 * i + j], blanks[rnd(&st, 5)]);
+            n += (size_t)sprintf(body + n, ")");
+        }
+        if (!tri) n += (size_t)sprintf(body + n, "%s%s", blanks[rnd(&st, 4)], f[3]);
+        n += (size_t)sprintf(body + n, "%s%s%s", blanks[rnd(&st, 4)], mat, blanks[rnd(&st, 5)]);
+        sprintf(a, "%s%s%s", HEAD, body, eol);
+        sprintf(b, "%s%s #c%s", HEAD, body, eol);
+        ra = parse(&sa, a, da);
+        rb = parse(&sb, b, db);
+        if (ra == rb && strcmp(da, db) == 0 && (ra != 0 || same_scene(&sa, &sb))) {
+            nsame++;
+        } else if (nfail++ < 5) {
+            fprintf(stderr, "  quick path: \"%s\": rc %d / %d, diag:\n%s---\n%s", body, ra, rb, da, db);
+        }
+        ngood += ra == 0;
+        scene_free(&sa);
+        scene_free(&sb);
+    }
+    CHECK(nsame == 6000);
+    CHECK(ngood > 2000);                    /* most lines are good ones */
+    CHECK(ngood < 5500);                    /* and some are errors */
+}
+
 /* A big file (7 MB, so that it is read in parts) parsed on 2, 3 and 8
  * threads gives what one thread gives: the same Scene, bit for bit, and
  * the same messages - for a good file, with materials, cameras, lights
@@ -1018,6 +1090,7 @@ int main(void)
     test_reporting();
     test_nul();
     test_big_parts();
+    test_quick_path();
     test_values();
     return check_summary();
 }
