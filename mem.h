@@ -9,7 +9,7 @@
  * their own, their data on a 2 MB boundary and marked for huge pages, and
  * their pages populated in one call when they are made or grow - fresh
  * memory otherwise costs a page fault each 4 KB, and in a virtual machine
- * those made a third of the time to read a million spheres. They grow by
+ * those made a quarter of the time to read a million spheres. They grow by
  * remapping (copied once, when they first reach 2 MB, so that their first
  * pages are huge ones too). So a block is resident up to its size (for a
  * doubling array, up to twice what it holds). Blocks are aligned as
