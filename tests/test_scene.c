@@ -980,23 +980,29 @@ static void test_quick_path(void)
  * threads gives what one thread gives: the same Scene, bit for bit, and
  * the same messages - for a good file, with materials, cameras, lights
  * and the G entry here and there, and for each way a part can go wrong. */
+/* memcmp over N bytes, where N == 0 allows null pointers */
+static int same_bytes(const void *p, const void *q, size_t n)
+{
+    return n == 0 || memcmp(p, q, n) == 0;
+}
+
 static int same_scene(const Scene *a, const Scene *b)
 {
     return a->width == b->width && a->height == b->height && a->max_depth == b->max_depth &&
-           !memcmp(a->background, b->background, sizeof a->background) &&
-           !memcmp(a->ambient, b->ambient, sizeof a->ambient) && a->nmat == b->nmat &&
+           same_bytes(a->background, b->background, sizeof a->background) &&
+           same_bytes(a->ambient, b->ambient, sizeof a->ambient) && a->nmat == b->nmat &&
            a->ncam == b->ncam && a->nlight == b->nlight && a->nsph == b->nsph && a->ntri == b->ntri &&
-           !memcmp(a->mat, b->mat, a->nmat * sizeof *a->mat) &&
-           !memcmp(a->cam, b->cam, a->ncam * sizeof *a->cam) &&
-           !memcmp(a->light, b->light, a->nlight * sizeof *a->light) &&
-           !memcmp(a->sph_x, b->sph_x, a->nsph * sizeof *a->sph_x) &&
-           !memcmp(a->sph_y, b->sph_y, a->nsph * sizeof *a->sph_y) &&
-           !memcmp(a->sph_z, b->sph_z, a->nsph * sizeof *a->sph_z) &&
-           !memcmp(a->sph_r, b->sph_r, a->nsph * sizeof *a->sph_r) &&
-           !memcmp(a->sph_mat, b->sph_mat, a->nsph * sizeof *a->sph_mat) &&
-           !memcmp(a->sph_order, b->sph_order, a->nsph * sizeof *a->sph_order) &&
-           !memcmp(a->tri_v, b->tri_v, 9 * (size_t)a->ntri * sizeof *a->tri_v) &&
-           !memcmp(a->tri_mat, b->tri_mat, a->ntri * sizeof *a->tri_mat);
+           same_bytes(a->mat, b->mat, a->nmat * sizeof *a->mat) &&
+           same_bytes(a->cam, b->cam, a->ncam * sizeof *a->cam) &&
+           same_bytes(a->light, b->light, a->nlight * sizeof *a->light) &&
+           same_bytes(a->sph_x, b->sph_x, a->nsph * sizeof *a->sph_x) &&
+           same_bytes(a->sph_y, b->sph_y, a->nsph * sizeof *a->sph_y) &&
+           same_bytes(a->sph_z, b->sph_z, a->nsph * sizeof *a->sph_z) &&
+           same_bytes(a->sph_r, b->sph_r, a->nsph * sizeof *a->sph_r) &&
+           same_bytes(a->sph_mat, b->sph_mat, a->nsph * sizeof *a->sph_mat) &&
+           same_bytes(a->sph_order, b->sph_order, a->nsph * sizeof *a->sph_order) &&
+           same_bytes(a->tri_v, b->tri_v, 9 * (size_t)a->ntri * sizeof *a->tri_v) &&
+           same_bytes(a->tri_mat, b->tri_mat, a->ntri * sizeof *a->tri_mat);
 }
 
 enum { BIG_LINES = 200000 };
