@@ -20,23 +20,29 @@
 #include "par.h"
 #include "vec.h"
 
-/* the warnings a part of the file met, kept to be shown in line order */
-typedef struct WarnLog {
-    int           n;
-    unsigned long line[SCENE_MAX_WARNINGS];
-    char          msg[SCENE_MAX_WARNINGS][112];
-} WarnLog;
+/* messages kept to be shown in line order: the checks that span entries
+ * (§4), and the warnings a part of the file met */
+typedef struct Issue {
+    unsigned long line;
+    char msg[112];
+} Issue;
+
+typedef struct Issues {
+    Issue  item[SCENE_MAX_ERRORS + 1];      /* > SCENE_MAX_WARNINGS too */
+    int    n;
+} Issues;
 
 typedef struct Lexer {
     const char *path;
     FILE       *diag;
     int         quiet;
     const char *p;              /* cursor */
-    const char *end;            /* end of what is read; *end == '\0' */
+    const char *end;            /* end of what is read: the text's '\0', or a
+                                 * part's end, just after a line feed */
     unsigned long line;
     long        nerrors, nwarnings;
     int         fatal;          /* out of memory: stop at once */
-    WarnLog    *log;            /* a part's: warnings kept, not shown */
+    Issues     *log;            /* a part's: warnings kept, not shown */
 } Lexer;
 
 /* What the line pass collects besides the Scene: lines for the checks that
@@ -49,7 +55,7 @@ typedef struct Builder {
     unsigned long  ng;
     uint32_t       ntri_written;                    /* T entries so far */
     int            ndropped;                        /* zero-area triangles */
-    int            fixed;       /* spheres and triangles: slices that cannot grow */
+    int            fixed;       /* the arrays are slices that cannot grow */
 } Builder;
 
 /* ------------------------------------------------------------------ */
@@ -89,10 +95,11 @@ static void warning_at(Lexer *lx, unsigned long line, const char *fmt, ...)
     lx->nwarnings++;
     if (lx->log != NULL) {
         if (lx->log->n < SCENE_MAX_WARNINGS) {
+            Issue *it = &lx->log->item[lx->log->n++];
+            it->line = line;
             va_start(ap, fmt);
-            vsnprintf(lx->log->msg[lx->log->n], sizeof lx->log->msg[0], fmt, ap);
+            vsnprintf(it->msg, sizeof it->msg, fmt, ap);
             va_end(ap);
-            lx->log->line[lx->log->n++] = line;
         }
         return;
     }
@@ -110,6 +117,26 @@ static int out_of_memory(Lexer *lx)
 
 static inline int is_digit(int c) { return c >= '0' && c <= '9'; }
 static inline int is_blank(int c) { return c == ' ' || c == '\t'; }
+
+/* the first byte at or after P that is no blank */
+static inline const char *past_blanks(const char *p)
+{
+    while (is_blank(*p)) p++;
+    return p;
+}
+
+/* the start of the line after the one P is in, or END */
+static inline const char *line_after(const char *p, const char *end)
+{
+    const char *nl = memchr(p, '\n', (size_t)(end - p));
+    return nl != NULL ? nl + 1 : end;
+}
+
+/* §3: a line ends at LF, CRLF or the end of the text */
+static inline int at_line_end(const char *p)
+{
+    return *p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n');
+}
 
 /* §3: a field ends at a blank, a parenthesis, a comment or the line end;
  * inside a vector a comma ends a number too. */
@@ -299,12 +326,7 @@ int scene_read_number(const char *s, double *out)
     return (int)(q - s);
 }
 
-static inline void skip_blanks(Lexer *lx)
-{
-    const char *p = lx->p;
-    while (is_blank(*p)) p++;
-    lx->p = p;
-}
+static inline void skip_blanks(Lexer *lx) { lx->p = past_blanks(lx->p); }
 
 /* A number at S that does not parse: EXPECT is what the message says was
  * expected, WHERE the field, for an overflow. */
@@ -441,7 +463,7 @@ static int skip_comment(Lexer *lx)
     for (;; p++) {
         if (*p >= 0x20 && *p != 0x7f) continue;
         if (*p == '\t') continue;
-        if (*p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n')) break;
+        if (at_line_end((const char *)p)) break;
         lx->p = (const char *)p;
         return error_at(lx, lx->line, "control character '\\x%02x' in a comment", *p);
     }
@@ -457,7 +479,7 @@ static int end_entry(Lexer *lx, char entry)
     skip_blanks(lx);
     p = lx->p;
     if (*p == '#') return skip_comment(lx);
-    if (*p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n')) return 0;
+    if (at_line_end(p)) return 0;
     if (is_control(p)) return control_error(lx, entry, NULL, p);
     return error_at(lx, lx->line, "%c: unexpected extra field %s", entry, describe(p, buf));
 }
@@ -478,29 +500,61 @@ static void *resized(void *p, size_t n, size_t size, int *fail)
     return q;
 }
 
-/* room for one more element when COUNT == *CAP: doubles *CAP */
-static int next_cap(size_t count, size_t *cap, size_t *newcap)
+/* room for one more element when COUNT == *CAP: doubles *CAP; -1 when
+ * it cannot grow (a part's slices cannot) */
+static int next_cap(const Builder *b, size_t count, size_t *cap, size_t *newcap)
 {
     if (count < *cap) return 0;
-    if (*cap > (size_t)UINT32_MAX / 2) return -1;      /* counts are uint32_t */
+    if (b->fixed || *cap > (size_t)UINT32_MAX / 2) return -1;      /* counts are uint32_t */
     *newcap = *cap ? *cap * 2 : 64;
     return 1;
+}
+
+/* The arrays of each kind resized to N elements (N > 0); *FAIL as for
+ * resized */
+static void grow_spheres(Scene *sc, size_t n, int *fail)
+{
+    sc->sph_x = resized(sc->sph_x, n, sizeof *sc->sph_x, fail);
+    sc->sph_y = resized(sc->sph_y, n, sizeof *sc->sph_y, fail);
+    sc->sph_z = resized(sc->sph_z, n, sizeof *sc->sph_z, fail);
+    sc->sph_r = resized(sc->sph_r, n, sizeof *sc->sph_r, fail);
+    sc->sph_mat = resized(sc->sph_mat, n, sizeof *sc->sph_mat, fail);
+    sc->sph_order = resized(sc->sph_order, n, sizeof *sc->sph_order, fail);
+}
+
+static void grow_triangles(Scene *sc, size_t n, int *fail)
+{
+    sc->tri_v = resized(sc->tri_v, n, 9 * sizeof *sc->tri_v, fail);
+    sc->tri_mat = resized(sc->tri_mat, n, sizeof *sc->tri_mat, fail);
+}
+
+/* materials and cameras with the lines they are on (LINE) */
+static void grow_materials(Scene *sc, unsigned long **line, size_t n, int *fail)
+{
+    sc->mat = resized(sc->mat, n, sizeof *sc->mat, fail);
+    *line = resized(*line, n, sizeof **line, fail);
+}
+
+static void grow_cameras(Scene *sc, unsigned long **line, size_t n, int *fail)
+{
+    sc->cam = resized(sc->cam, n, sizeof *sc->cam, fail);
+    *line = resized(*line, n, sizeof **line, fail);
+}
+
+static void grow_lights(Scene *sc, size_t n, int *fail)
+{
+    sc->light = resized(sc->light, n, sizeof *sc->light, fail);
 }
 
 static int push_sphere(Builder *b, const double c[3], double r, int32_t mat)
 {
     Scene *sc = b->sc;
     size_t nc;
-    int g = next_cap(sc->nsph, &b->cap_sph, &nc);
-    if (g < 0 || (g > 0 && b->fixed)) return -1;
+    int g = next_cap(b, sc->nsph, &b->cap_sph, &nc);
+    if (g < 0) return -1;
     if (g > 0) {
         int fail = 0;
-        sc->sph_x = resized(sc->sph_x, nc, sizeof *sc->sph_x, &fail);
-        sc->sph_y = resized(sc->sph_y, nc, sizeof *sc->sph_y, &fail);
-        sc->sph_z = resized(sc->sph_z, nc, sizeof *sc->sph_z, &fail);
-        sc->sph_r = resized(sc->sph_r, nc, sizeof *sc->sph_r, &fail);
-        sc->sph_mat = resized(sc->sph_mat, nc, sizeof *sc->sph_mat, &fail);
-        sc->sph_order = resized(sc->sph_order, nc, sizeof *sc->sph_order, &fail);
+        grow_spheres(sc, nc, &fail);
         if (fail) return -1;
         b->cap_sph = nc;
     }
@@ -518,12 +572,11 @@ static int push_triangle(Builder *b, const float v[9], int32_t mat)
 {
     Scene *sc = b->sc;
     size_t nc;
-    int g = next_cap(sc->ntri, &b->cap_tri, &nc);
-    if (g < 0 || (g > 0 && b->fixed)) return -1;
+    int g = next_cap(b, sc->ntri, &b->cap_tri, &nc);
+    if (g < 0) return -1;
     if (g > 0) {
         int fail = 0;
-        sc->tri_v = resized(sc->tri_v, nc, 9 * sizeof *sc->tri_v, &fail);
-        sc->tri_mat = resized(sc->tri_mat, nc, sizeof *sc->tri_mat, &fail);
+        grow_triangles(sc, nc, &fail);
         if (fail) return -1;
         b->cap_tri = nc;
     }
@@ -606,12 +659,11 @@ static int parse_c(Lexer *lx, Builder *b)
         return error_at(lx, lx->line, "C: farClip (%g) must be greater than nearClip (%g)",
                         c.far_clip, c.near_clip);
     if (end_entry(lx, 'C')) return -1;
-    gr = next_cap(sc->ncam, &b->cap_cam, &nc);
+    gr = next_cap(b, sc->ncam, &b->cap_cam, &nc);
     if (gr < 0) return out_of_memory(lx);
     if (gr > 0) {
         int fail = 0;
-        sc->cam = resized(sc->cam, nc, sizeof *sc->cam, &fail);
-        b->cam_line = resized(b->cam_line, nc, sizeof *b->cam_line, &fail);
+        grow_cameras(sc, &b->cam_line, nc, &fail);
         if (fail) return out_of_memory(lx);
         b->cap_cam = nc;
     }
@@ -649,12 +701,11 @@ static int parse_m(Lexer *lx, Builder *b)
                         "M: refrIndex must be > 0 on a transparent material "
                         "(attenuation below 1), found %g", m.refr_index);
     if (end_entry(lx, 'M')) return -1;
-    gr = next_cap(sc->nmat, &b->cap_mat, &nc);
+    gr = next_cap(b, sc->nmat, &b->cap_mat, &nc);
     if (gr < 0) return out_of_memory(lx);
     if (gr > 0) {
         int fail = 0;
-        sc->mat = resized(sc->mat, nc, sizeof *sc->mat, &fail);
-        b->mat_line = resized(b->mat_line, nc, sizeof *b->mat_line, &fail);
+        grow_materials(sc, &b->mat_line, nc, &fail);
         if (fail) return out_of_memory(lx);
         b->cap_mat = nc;
     }
@@ -676,11 +727,11 @@ static int parse_l(Lexer *lx, Builder *b)
         return error_at(lx, lx->line, "L: negative intensity (%g %g %g)",
                         l.intensity[0], l.intensity[1], l.intensity[2]);
     if (end_entry(lx, 'L')) return -1;
-    gr = next_cap(sc->nlight, &b->cap_light, &nc);
+    gr = next_cap(b, sc->nlight, &b->cap_light, &nc);
     if (gr < 0) return out_of_memory(lx);
     if (gr > 0) {
         int fail = 0;
-        sc->light = resized(sc->light, nc, sizeof *sc->light, &fail);
+        grow_lights(sc, nc, &fail);
         if (fail) return out_of_memory(lx);
         b->cap_light = nc;
     }
@@ -688,9 +739,10 @@ static int parse_l(Lexer *lx, Builder *b)
     return 0;
 }
 
-/* The common shape of an entry's fields, read with the cursor in a
- * register and no message: a vector of three numbers in parentheses,
- * blanks between fields (no comma), magnitudes within SCENE_MAX_COORD.
+/* The common shape of an entry's fields, read straight through, without
+ * the full readers' handling of commas, messages and other forms of a
+ * field: a vector of three numbers in parentheses, blanks between fields
+ * (no comma), magnitudes within SCENE_MAX_COORD.
  * NULL where the line is anything else; the entry is then read again by
  * the full readers, which say what is wrong or take what this does not
  * (commas, comments, other forms of a field) - the same numbers either
@@ -698,19 +750,18 @@ static int parse_l(Lexer *lx, Builder *b)
 static inline const char *quick_number(const char *p, int in_vector, double *out)
 {
     int overflow;
-    while (is_blank(*p)) p++;
-    p = scan_number(p, in_vector, out, &overflow);
+    p = scan_number(past_blanks(p), in_vector, out, &overflow);
     return p != NULL && fabs(*out) <= SCENE_MAX_COORD ? p : NULL;
 }
 
 static inline const char *quick_vec(const char *p, double out[3])
 {
-    while (is_blank(*p)) p++;
+    p = past_blanks(p);
     if (*p != '(') return NULL;
     if ((p = quick_number(p + 1, 1, &out[0])) == NULL || (p = quick_number(p, 1, &out[1])) == NULL ||
         (p = quick_number(p, 1, &out[2])) == NULL)
         return NULL;
-    while (is_blank(*p)) p++;
+    p = past_blanks(p);
     return *p == ')' ? p + 1 : NULL;
 }
 
@@ -719,11 +770,10 @@ static inline const char *quick_index_end(const char *p, int32_t *out)
 {
     int32_t v = 0;
     int n = 0;
-    while (is_blank(*p)) p++;
-    for (; is_digit(*p) && n < 9; p++, n++) v = v * 10 + (*p - '0');
+    for (p = past_blanks(p); is_digit(*p) && n < 9; p++, n++) v = v * 10 + (*p - '0');
     if (n == 0) return NULL;
-    while (is_blank(*p)) p++;
-    if (!(*p == '\n' || *p == '\0' || (*p == '\r' && p[1] == '\n'))) return NULL;
+    p = past_blanks(p);
+    if (!at_line_end(p)) return NULL;
     *out = v;
     return p;
 }
@@ -817,11 +867,10 @@ static void parse_entry(Lexer *lx, Builder *b)
 /* The line pass: every line once; after an error, on with the next line. */
 static void parse_lines(Lexer *lx, Builder *b)
 {
-    const char *p = lx->p, *nl;
+    const char *p = lx->p;
     while (p < lx->end && lx->nerrors <= SCENE_MAX_ERRORS && !lx->fatal) {
         lx->line++;
-        while (is_blank(*p)) p++;
-        lx->p = p;
+        lx->p = p = past_blanks(p);
         if (*p == '#')
             skip_comment(lx);
         else if (*p == '\r' && p[1] != '\n')
@@ -831,23 +880,13 @@ static void parse_lines(Lexer *lx, Builder *b)
         else if (*p != '\n' && *p != '\r' && *p != '\0')
             parse_entry(lx, b);
         /* a line read to its end stops at its LF: no search */
-        nl = *lx->p == '\n' ? lx->p : memchr(lx->p, '\n', (size_t)(lx->end - lx->p));
-        p = nl ? nl + 1 : lx->end;
+        p = *lx->p == '\n' ? lx->p + 1 : line_after(lx->p, lx->end);
     }
 }
 
 /* ------------------------------------------------------------------ */
 /* checks that span entries (§4), run when every line parsed           */
 
-typedef struct Issue {
-    unsigned long line;
-    char msg[112];
-} Issue;
-
-typedef struct Issues {
-    Issue  item[SCENE_MAX_ERRORS + 1];
-    int    n;
-} Issues;
 
 /* keep the SCENE_MAX_ERRORS + 1 lowest lines */
 static void add_issue(Issues *is, unsigned long line, const char *fmt, ...)
@@ -969,16 +1008,14 @@ static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
         mem_free(mi.table);
         return;
     }
-    for (p = lx->p; p < lx->end;) {
-        const char *nl = memchr(p, '\n', (size_t)(lx->end - p));
+    for (p = lx->p; p < lx->end; p = line_after(p, lx->end)) {
+        const char *q = past_blanks(p);
         line++;
-        while (is_blank(*p)) p++;
-        if (*p == 'S' || *p == 'T') {
-            int32_t raw = (int32_t)(*p == 'S' ? sc->sph_mat[isph++] : sc->tri_mat[itri++]);
+        if (*q == 'S' || *q == 'T') {
+            int32_t raw = (int32_t)(*q == 'S' ? sc->sph_mat[isph++] : sc->tri_mat[itri++]);
             if (slot_of(&mi, raw) == UINT32_MAX)
-                add_issue(is, line, "%c: material %ld is not defined (no M entry)", *p, (long)raw);
+                add_issue(is, line, "%c: material %ld is not defined (no M entry)", *q, (long)raw);
         }
-        p = nl ? nl + 1 : lx->end;
     }
     mem_free(mi.table);
 }
@@ -1194,40 +1231,44 @@ fail:
 /* the line pass on several threads                                   */
 
 /* A file from PARSE_SPLIT_MIN bytes up is cut at line ends into one part
- * per thread (at most PAR_MAX). Each part first counts its lines and
- * its S and T entries; then the spheres and triangles arrays are made at
- * their full size and each part reads its lines into its own slice of
- * them, numbered and placed as one pass would; materials, cameras and
- * lights, few, are appended part after part, and the warnings the parts
- * kept are shown in order. A part shows no error: when one meets an
- * error, or the G entry is not there exactly once, the parts' work is
- * dropped and the file is read again by one pass, which says it all in
- * line order. */
+ * per thread (at most PAR_MAX). Each part first counts its lines and its
+ * entries of each kind; then every array is made at its full size, here,
+ * and each part reads its lines into its own slices of them, numbered and
+ * placed as one pass would - so the parts' threads allocate nothing (a
+ * thread that does gets an arena of its own from malloc, 64 MB of address
+ * space kept to the end) - and the warnings the parts kept are shown in
+ * order. A part shows no error: when one meets an error, or the G entry is
+ * not there exactly once, the parts' work is dropped and the file is read
+ * again by one pass, which says it all in line order. */
 #define PARSE_SPLIT_MIN ((size_t)4 << 20)
 
 typedef struct Part {
     Lexer         lx;       /* line: the lines before the part */
-    WarnLog       log;
-    Builder       b;        /* cap_sph, cap_tri: the S and T lines counted */
-    Scene         sc;       /* spheres and triangles: slices */
+    Builder       b;        /* cap_*: its entries of each kind, counted */
+    Scene         sc;       /* slices */
     unsigned long lines;
+    Issues        log;
 } Part;
 
-/* the part's lines, and its S and T entries (an S or T line that is no
- * error adds one sphere or triangle, and no other line does) */
+/* the part's lines, and its entries of each kind (an entry line that is no
+ * error adds one element of its kind, and no other line does) */
 static void *part_count(void *arg)
 {
     Part *pt = arg;
-    const char *p = pt->lx.p, *end = pt->lx.end;
-    while (p < end) {
-        const char *nl = memchr(p, '\n', (size_t)(end - p)), *q = p;
-        while (is_blank(*q)) q++;
-        if ((*q == 'S' || *q == 'T') && ends_field(q[1], 0)) {
-            if (*q == 'S') pt->b.cap_sph++;
-            else pt->b.cap_tri++;
+    const char *p, *end = pt->lx.end;
+    for (p = pt->lx.p; p < end; p = line_after(p, end)) {
+        const char *q = past_blanks(p);
+        if (ends_field(q[1], 0)) {
+            switch (*q) {
+            case 'S': pt->b.cap_sph++; break;
+            case 'T': pt->b.cap_tri++; break;
+            case 'M': pt->b.cap_mat++; break;
+            case 'C': pt->b.cap_cam++; break;
+            case 'L': pt->b.cap_light++; break;
+            default: break;
+            }
         }
         pt->lines++;
-        p = nl != NULL ? nl + 1 : end;
     }
     return NULL;
 }
@@ -1239,14 +1280,70 @@ static void *part_read(void *arg)
     return NULL;
 }
 
-/* DST[N ..] = SRC[0 .. M), DST grown to N + M elements; *FAIL on failure */
-#define JOIN(dst, n, src, m, fail)                                              \
-    do {                                                                        \
-        if ((m) > 0) {                                                          \
-            (dst) = resized((dst), (size_t)(n) + (m), sizeof *(dst), (fail));   \
-            if (!*(fail)) memcpy((dst) + (n), (src), (size_t)(m) * sizeof *(dst)); \
-        }                                                                       \
-    } while (0)
+/* entries of each kind: a part's caps summed, over all parts or those
+ * before one */
+typedef struct Counts {
+    uint64_t sph, tri, mat, cam, light;
+} Counts;
+
+static void add_counts(Counts *c, const Builder *b)
+{
+    c->sph += b->cap_sph;
+    c->tri += b->cap_tri;
+    c->mat += b->cap_mat;
+    c->cam += b->cap_cam;
+    c->light += b->cap_light;
+}
+
+/* SC's arrays and B's lines made at the counts C */
+static int make_arrays(Scene *sc, Builder *b, const Counts *c)
+{
+    int fail = 0;
+    if (c->sph > 0) grow_spheres(sc, (size_t)c->sph, &fail);
+    if (c->tri > 0) grow_triangles(sc, (size_t)c->tri, &fail);
+    if (c->mat > 0) grow_materials(sc, &b->mat_line, (size_t)c->mat, &fail);
+    if (c->cam > 0) grow_cameras(sc, &b->cam_line, (size_t)c->cam, &fail);
+    if (c->light > 0) grow_lights(sc, (size_t)c->light, &fail);
+    return fail ? -1 : 0;
+}
+
+/* part PT's slices of ALL and B's lines, from the counts AT of the parts
+ * before it */
+static void slice(Part *pt, const Scene *all, const Builder *b, const Counts *at)
+{
+    Scene *sc = &pt->sc;
+    if (all->sph_x != NULL) {
+        sc->sph_x = all->sph_x + at->sph;
+        sc->sph_y = all->sph_y + at->sph;
+        sc->sph_z = all->sph_z + at->sph;
+        sc->sph_r = all->sph_r + at->sph;
+        sc->sph_mat = all->sph_mat + at->sph;
+        sc->sph_order = all->sph_order + at->sph;
+    }
+    if (all->tri_v != NULL) {
+        sc->tri_v = all->tri_v + 9 * at->tri;
+        sc->tri_mat = all->tri_mat + at->tri;
+    }
+    if (all->mat != NULL) {
+        sc->mat = all->mat + at->mat;
+        pt->b.mat_line = b->mat_line + at->mat;
+    }
+    if (all->cam != NULL) {
+        sc->cam = all->cam + at->cam;
+        pt->b.cam_line = b->cam_line + at->cam;
+    }
+    if (all->light != NULL) sc->light = all->light + at->light;
+}
+
+/* the part read its lines without an error and filled its slices */
+static int part_done(const Part *pt)
+{
+    const Scene *sc = &pt->sc;
+    const Builder *b = &pt->b;
+    return pt->lx.nerrors == 0 && !pt->lx.fatal && sc->nsph == b->cap_sph &&
+           sc->ntri == b->cap_tri && sc->nmat == b->cap_mat && sc->ncam == b->cap_cam &&
+           sc->nlight == b->cap_light;
+}
 
 /* The line pass over LX's text in up to THREADS parts, into B: 1 when
  * done, 0 when the one pass must read it (and B is as it was). */
@@ -1254,10 +1351,10 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
 {
     Scene *sc = b->sc, all;
     Part *part;
-    int n = threads < PAR_MAX ? threads : PAR_MAX, k, ok = 1, fail = 0, done = 0;
+    int n = threads < PAR_MAX ? threads : PAR_MAX, k, done = 0;
     size_t len = (size_t)(lx->end - lx->p);
     const char *at = lx->p;
-    uint64_t nsph = 0, ntri = 0;
+    Counts c = {0, 0, 0, 0, 0};
     unsigned long lines = 0, ng = 0;
     if (n < 2 || len < PARSE_SPLIT_MIN) return 0;
     part = calloc((size_t)n, sizeof *part);
@@ -1266,8 +1363,7 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
         const char *to = lx->end;
         if (k + 1 < n) {
             const char *cut = lx->p + len / (size_t)n * (size_t)(k + 1);
-            const char *nl = cut < at ? NULL : memchr(cut, '\n', (size_t)(lx->end - cut));
-            to = nl != NULL ? nl + 1 : at;
+            to = cut < at ? at : line_after(cut, lx->end);
         }
         part[k].lx.path = lx->path;
         part[k].lx.quiet = lx->quiet;   /* no diag: errors unsaid, warnings kept */
@@ -1279,73 +1375,37 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
         at = to;
     }
     par_run(part_count, part, sizeof *part, n);
-    for (k = 0; k < n; k++) {
-        nsph += part[k].b.cap_sph;
-        ntri += part[k].b.cap_tri;
-    }
+    for (k = 0; k < n; k++) add_counts(&c, &part[k].b);
     memset(&all, 0, sizeof all);
-    /* An S line takes 11 bytes at least ("S(0 0 0)1 0"), a T line 23: more
-     * counted than that is a file of errors, for the one pass (which stops
-     * at the 21st) rather than arrays at its size. */
-    if (nsph > UINT32_MAX || ntri > UINT32_MAX || 11 * nsph + 23 * ntri > len) goto out;
-    if (nsph > 0) {
-        all.sph_x = mem_alloc(nsph * sizeof *all.sph_x);
-        all.sph_y = mem_alloc(nsph * sizeof *all.sph_y);
-        all.sph_z = mem_alloc(nsph * sizeof *all.sph_z);
-        all.sph_r = mem_alloc(nsph * sizeof *all.sph_r);
-        all.sph_mat = mem_alloc(nsph * sizeof *all.sph_mat);
-        all.sph_order = mem_alloc(nsph * sizeof *all.sph_order);
-        if (!all.sph_x || !all.sph_y || !all.sph_z || !all.sph_r || !all.sph_mat || !all.sph_order)
-            goto out;
-    }
-    if (ntri > 0) {
-        all.tri_v = mem_alloc(ntri * 9 * sizeof *all.tri_v);
-        all.tri_mat = mem_alloc(ntri * sizeof *all.tri_mat);
-        if (!all.tri_v || !all.tri_mat) goto out;
-    }
-    nsph = ntri = 0;
+    /* The shortest entries: "S(0 0 0)1 0" (11 bytes), a T 23, an M 40, a C
+     * 37, an L 15. More counted than fits is a file of errors, for the one
+     * pass (which stops at the 21st) rather than arrays at its size. */
+    if (c.sph > UINT32_MAX || c.tri > UINT32_MAX || c.mat > UINT32_MAX || c.cam > UINT32_MAX ||
+        c.light > UINT32_MAX || 11 * c.sph + 23 * c.tri + 40 * c.mat + 37 * c.cam + 15 * c.light > len)
+        goto out;
+    if (make_arrays(&all, b, &c) != 0) goto out;
+    memset(&c, 0, sizeof c);
     for (k = 0; k < n; k++) {           /* each part's slices and numbers */
         Part *pt = &part[k];
-        if (all.sph_x != NULL) {
-            pt->sc.sph_x = all.sph_x + nsph;
-            pt->sc.sph_y = all.sph_y + nsph;
-            pt->sc.sph_z = all.sph_z + nsph;
-            pt->sc.sph_r = all.sph_r + nsph;
-            pt->sc.sph_mat = all.sph_mat + nsph;
-            pt->sc.sph_order = all.sph_order + nsph;
-        }
-        if (all.tri_v != NULL) {
-            pt->sc.tri_v = all.tri_v + 9 * ntri;
-            pt->sc.tri_mat = all.tri_mat + ntri;
-        }
-        pt->b.ntri_written = (uint32_t)ntri;
+        slice(pt, &all, b, &c);
+        pt->b.ntri_written = (uint32_t)c.tri;
         pt->lx.line = lines;
-        nsph += pt->b.cap_sph;
-        ntri += pt->b.cap_tri;
+        add_counts(&c, &pt->b);
         lines += pt->lines;
     }
     par_run(part_read, part, sizeof *part, n);
     for (k = 0; k < n; k++) {
-        const Part *pt = &part[k];
-        if (pt->lx.nerrors > 0 || pt->lx.fatal || pt->sc.nsph != pt->b.cap_sph || pt->sc.ntri != pt->b.cap_tri)
-            ok = 0;
-        ng += pt->b.ng;
+        if (!part_done(&part[k])) goto out;
+        ng += part[k].b.ng;
     }
-    if (!ok || ng != 1) goto out;
-    /* the parts joined into B, in file order */
-    all.nsph = (uint32_t)nsph;
-    all.ntri = (uint32_t)ntri;
-    for (k = 0; k < n && !fail; k++) {
-        Part *pt = &part[k];
-        JOIN(all.mat, all.nmat, pt->sc.mat, pt->sc.nmat, &fail);
-        JOIN(b->mat_line, all.nmat, pt->b.mat_line, pt->sc.nmat, &fail);
-        JOIN(all.cam, all.ncam, pt->sc.cam, pt->sc.ncam, &fail);
-        JOIN(b->cam_line, all.ncam, pt->b.cam_line, pt->sc.ncam, &fail);
-        JOIN(all.light, all.nlight, pt->sc.light, pt->sc.nlight, &fail);
-        if (fail) break;
-        all.nmat += pt->sc.nmat;
-        all.ncam += pt->sc.ncam;
-        all.nlight += pt->sc.nlight;
+    if (ng != 1) goto out;
+    all.nsph = (uint32_t)c.sph;
+    all.ntri = (uint32_t)c.tri;
+    all.nmat = (uint32_t)c.mat;
+    all.ncam = (uint32_t)c.cam;
+    all.nlight = (uint32_t)c.light;
+    for (k = 0; k < n; k++) {
+        const Part *pt = &part[k];
         if (pt->b.ng > 0) {             /* the one G entry */
             all.width = pt->sc.width;
             all.height = pt->sc.height;
@@ -1356,29 +1416,21 @@ static int parse_parts(Lexer *lx, Builder *b, int threads)
         }
         b->ndropped += pt->b.ndropped;
     }
-    if (fail) {
-        mem_free(b->mat_line);
-        mem_free(b->cam_line);
-        b->mat_line = b->cam_line = NULL;
-        b->ndropped = 0;
-        goto out;
-    }
     *sc = all;
     memset(&all, 0, sizeof all);
     done = 1;
     b->ng = 1;                          /* the checks read no more of B */
     for (k = 0; k < n; k++) {           /* the warnings, in line order */
         int i;
-        for (i = 0; i < part[k].log.n; i++) warning_at(lx, part[k].log.line[i], "%s", part[k].log.msg[i]);
+        for (i = 0; i < part[k].log.n; i++)
+            warning_at(lx, part[k].log.item[i].line, "%s", part[k].log.item[i].msg);
         lx->nwarnings += part[k].lx.nwarnings - part[k].log.n;
     }
 out:
-    for (k = 0; k < n; k++) {           /* what the parts own */
-        mem_free(part[k].b.mat_line);
-        mem_free(part[k].b.cam_line);
-        mem_free(part[k].sc.mat);
-        mem_free(part[k].sc.cam);
-        mem_free(part[k].sc.light);
+    if (!done) {                        /* B as it was */
+        mem_free(b->mat_line);
+        mem_free(b->cam_line);
+        b->mat_line = b->cam_line = NULL;
     }
     scene_free(&all);                   /* zeroed when it became B's */
     free(part);

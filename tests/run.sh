@@ -402,6 +402,11 @@ if [ -z "$SKIP_ULIMIT_V" ]; then
     (ulimit -v 400000 && "$RT" -o "$O" "$F/materials.txt" 2>"$TMP/stderr")
     rc=$?
     check "a million materials (a 70 MB file) in bounded memory (ulimit -v 400 MB)" [ $rc -eq 0 ]
+    # read in 8 parts whatever the machine: a part's thread that allocates
+    # gets a malloc arena (64 MB of address space) of its own
+    (ulimit -v 400000 && "$RT" -j8 -o "$O" "$F/materials.txt" 2>"$TMP/stderr")
+    rc=$?
+    check "a million materials on 8 threads in bounded memory (ulimit -v 400 MB)" [ $rc -eq 0 ]
     (ulimit -v 60000 && "$RT" -o "$O" "$F/materials.txt" 2>"$TMP/stderr")
     rc=$?
     check "scene allocation fails (ulimit -v 60 MB): exit 1, 'memory'" \
