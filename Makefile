@@ -21,8 +21,9 @@ ppm.o: ppm.c ppm.h
 mem.o: mem.c mem.h
 par.o: par.c par.h
 
+# -Wshadow: a test's own nfail or ncheck would hide check.h's counters
 tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h
-	$(CC) $(CFLAGS) -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
+	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
 
 tests/ppmdiff: tests/ppmdiff.c
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/ppmdiff.c $(LDLIBS)
@@ -43,13 +44,15 @@ LOOP_CFLAGS_tsan     = -O1 -g -fno-omit-frame-pointer $(SAN_FLAGS_tsan)
 LOOP_CFLAGS_portable = -O2 -DGRID_NO_SIMD
 LOOP_ENV_asan = SKIP_ULIMIT_V=1
 LOOP_ENV_tsan = SKIP_ULIMIT_V=1
-LOOP_SOURCES  = *.c *.h Makefile bench tests
+LOOP_SOURCES  = *.c *.h Makefile tests
+# bench's sources (for the include), not bench/out's generated scenes
+LOOP_BENCH    = bench/Makefile.inc bench/*.c bench/*.sh
 
 sanitize: build/asan
 tsan: build/tsan
 portable: build/portable
 build/asan build/tsan build/portable: FORCE
-	rm -rf $@ && mkdir -p $@ && cp -R $(LOOP_SOURCES) $@/
+	rm -rf $@ && mkdir -p $@/bench && cp -R $(LOOP_SOURCES) $@/ && cp $(LOOP_BENCH) $@/bench/
 	rm -rf $@/tests/fuzz/corpus $@/tests/fuzz/artifacts
 	$(MAKE) -C $@ clean
 	$(LOOP_ENV_$(@F)) $(MAKE) -C $@ test CFLAGS='$(LOOP_CFLAGS_$(@F))' LDFLAGS='$(SAN_FLAGS_$(@F))'

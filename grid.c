@@ -21,6 +21,14 @@
 #define GRID_SIMD 0
 #endif
 
+/* The lanes must round as the one-at-a-time test does: no multiply-add
+ * fused in one and not the other. The Makefile says -ffp-contract=off;
+ * this says it here too for a build without it (gcc in C99 mode does not
+ * fuse; clang would, with FMA). */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#endif
+
 /* Two shapes of grid, chosen per scene. Primitives that fill space (clouds
  * of spheres or triangles) get about 2 top cells per primitive, and a
  * sub-grid in each top cell of more than 16.
@@ -748,13 +756,24 @@ static void *part_scatter_top(void *arg)
     return NULL;
 }
 
+/* The references of top cell C, [*p, *end). The top level's end is read
+ * from nrefs: while the sub-grids are made, cell_start[ntop] is the first
+ * sub-grid cell's counter. */
+static void top_refs(const Grid *g, size_t c, size_t ntop, const uint32_t **p, const uint32_t **end)
+{
+    *p = g->cell_prims + g->cell_start[c];
+    *end = g->cell_prims + (c + 1 < ntop ? g->cell_start[c + 1] : g->nrefs);
+}
+
 /* A dense top cell's sub-grid: the cell's box shrunk to its primitives. */
 static void sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *L)
 {
-    const uint32_t *p = g->cell_prims + g->cell_start[c], *end = g->cell_prims + g->cell_start[c + 1];
-    size_t n = (size_t)(end - p), rest = c;
+    const uint32_t *p, *end;
+    size_t n, rest = c;
     int idx[3], k;
     double blo[3], bhi[3];
+    top_refs(g, c, level_cells(top), &p, &end);
+    n = (size_t)(end - p);
     idx[0] = (int)(rest % (size_t)top->n[0]);
     rest /= (size_t)top->n[0];
     idx[1] = (int)(rest % (size_t)top->n[1]);
@@ -784,14 +803,6 @@ static void *part_sub_levels(void *arg)
     return NULL;
 }
 
-/* The references of top cell C, [*p, *end). The top level's end is read
- * from nrefs: while the sub-grids are made, cell_start[ntop] is the first
- * sub-grid cell's counter. */
-static void top_refs(const Grid *g, size_t c, size_t ntop, const uint32_t **p, const uint32_t **end)
-{
-    *p = g->cell_prims + g->cell_start[c];
-    *end = g->cell_prims + (c + 1 < ntop ? g->cell_start[c + 1] : g->nrefs);
-}
 
 static void *part_count_subs(void *arg)
 {
@@ -932,7 +943,7 @@ out:
  * written in an order that is near in space already, and the curve's was
  * no better for them.) */
 #define GRID_SORT_MIN  65536
-#define GRID_SORT_BITS 10               /* per axis */
+#define GRID_SORT_BITS 10               /* per axis: spread3's masks are for 10 */
 
 /* the low 10 bits of X, two zero bits after each */
 static uint32_t spread3(uint32_t x)
@@ -984,8 +995,9 @@ static int sort_keys(uint64_t *a, size_t n)
         src = dst;
         dst = t;
     }
-    if (src != a) memcpy(a, src, n * sizeof *a);       /* an odd number of passes */
-    mem_free(src != a ? src : dst);
+    /* three passes, one per axis: the keys end in the scratch buffer */
+    memcpy(a, src, n * sizeof *a);
+    mem_free(src);
     return 0;
 }
 

@@ -30,9 +30,14 @@ static Block *header(void *data) { return (Block *)((char *)data - MEM_HEADER); 
 /* ThreadSanitizer does not see mremap give up the old pages: when another
  * thread's mapping takes their addresses, it reports a race with this one.
  * There, blocks grow by copying. */
-#ifdef __SANITIZE_THREAD__
+#if defined(__SANITIZE_THREAD__)          /* gcc */
 #define COPY_ALWAYS 1
-#else
+#elif defined(__has_feature)              /* clang */
+#if __has_feature(thread_sanitizer)
+#define COPY_ALWAYS 1
+#endif
+#endif
+#ifndef COPY_ALWAYS
 #define COPY_ALWAYS 0
 #endif
 
@@ -126,40 +131,42 @@ void *mem_realloc(void *p, size_t n)
     b = header(p);
 #ifdef MEM_MAPS
     if (b->mapped > 0) {
-        size_t size = map_size(n), old = b->mapped, page = page_size();
-        char *q;
+        const size_t page = page_size(), size = map_size(n), old = b->mapped;
+        char *base = (char *)p - page, *q;
         if (size == old) {
             b->size = n;
             return p;
         }
-        if (size < old && !COPY_ALWAYS) {
-            q = mremap(base_of(p), old, size, 0);    /* shrinks in place */
-        } else if (COPY_ALWAYS || (old < MEM_HUGE + page && size >= MEM_HUGE + page)) {
+        if (COPY_ALWAYS || (old < MEM_HUGE + page && size >= MEM_HUGE + page)) {
             /* Copied, not moved, when it first reaches a huge page: its
-             * old pages are small ones, and moved they would stay so. */
-            void *c = mem_alloc(n);
-            if (c == NULL) return NULL;
-            memcpy(c, p, b->size < n ? b->size : n);
-            munmap(base_of(p), old);
-            return c;
-        } else if ((q = mremap(base_of(p), old, size, 0)) == MAP_FAILED && size >= MEM_HUGE + page) {
-            /* No room to grow in place: moved whole to a fresh aligned
-             * place, the old (huge) pages at its head; or, where there is
-             * no room for both, wherever the kernel moves it. */
+             * old pages are small ones, and moved they would stay so. With
+             * no room for a copy, it is remapped as below. */
+            char *c = mem_alloc(n);
+            if (c != NULL) {
+                memcpy(c, p, b->size < n ? b->size : n);
+                munmap(base, old);
+                return c;
+            }
+            if (COPY_ALWAYS) return NULL;
+        }
+        q = mremap(base, old, size, 0);          /* in place; a shrink always is */
+        if (q == MAP_FAILED && size >= MEM_HUGE + page) {
+            /* no room to grow in place: moved whole to a fresh aligned
+             * place, the old (huge) pages at its head */
             char *to = map_aligned(size);
             if (to != NULL) {
-                q = mremap(base_of(p), old, size, MREMAP_MAYMOVE | MREMAP_FIXED, to);
+                q = mremap(base, old, size, MREMAP_MAYMOVE | MREMAP_FIXED, to);
                 if (q == MAP_FAILED) munmap(to, size);
             }
         }
-        if (q == MAP_FAILED) q = mremap(base_of(p), old, size, MREMAP_MAYMOVE);
+        /* or, with no room for both, wherever the kernel moves it */
+        if (q == MAP_FAILED) q = mremap(base, old, size, MREMAP_MAYMOVE);
         if (q == MAP_FAILED) return NULL;
         if (size > old) prepare(q, old, size);
-        q += page_size();
-        b = header(q);
+        b = header(q + page);
         b->mapped = size;
         b->size = n;
-        return q;
+        return q + page;
     }
     if (n >= MEM_MAP_MIN) {          /* outgrows malloc: move to a mapping */
         void *q = mem_alloc(n);

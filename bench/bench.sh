@@ -149,20 +149,18 @@ for scene in $SCENES; do
         # ours and previous take turns to go first: the first after the
         # peer finds its memory freshly given back (slower to touch on a
         # virtual machine), the second reuses what the first freed
-        if [ "$HAVE_BASE" = 1 ] && [ $((run % 2)) = 0 ]; then
-            # shellcheck disable=SC2086
-            run_one prev "$BASE" --stats $JOPT -o "$TMP/img" "$f"
-        fi
-        if [ "$HAVE_OURS" = 1 ]; then
-            # shellcheck disable=SC2086
-            run_one ours "$RT" --stats $JOPT -o "$TMP/img" "$f"
-        else
-            echo "$scene ours 0 - - - - - - - 127" >> "$RES"
-        fi
-        if [ "$HAVE_BASE" = 1 ] && [ $((run % 2)) = 1 ]; then
-            # shellcheck disable=SC2086
-            run_one prev "$BASE" --stats $JOPT -o "$TMP/img" "$f"
-        fi
+        if [ $((run % 2)) = 1 ]; then pair="ours prev"; else pair="prev ours"; fi
+        for who in $pair; do
+            if [ "$who" = prev ]; then
+                # shellcheck disable=SC2086
+                [ "$HAVE_BASE" = 1 ] && run_one prev "$BASE" --stats $JOPT -o "$TMP/img" "$f"
+            elif [ "$HAVE_OURS" = 1 ]; then
+                # shellcheck disable=SC2086
+                run_one ours "$RT" --stats $JOPT -o "$TMP/img" "$f"
+            else
+                echo "$scene ours 0 - - - - - - - 127" >> "$RES"
+            fi
+        done
         if [ "$HAVE_PEER" = 1 ]; then
             # shellcheck disable=SC2086
             run_one peer "$PEER" --stats $JOPT -o "$TMP/img" "$f"

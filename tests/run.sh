@@ -5,7 +5,7 @@
 #
 # One line per case ("ok" or "FAIL"), then "N passed, N failed"; exit 1 on
 # any failure. Needs a POSIX shell, cmp and the programs `make test` builds
-# (tests/ppmdiff, tests/test_scene, tests/test_trace). SKIP_ULIMIT_V=1 skips
+# (tests/ppmdiff and the unit tests of UNITS). SKIP_ULIMIT_V=1 skips
 # the cases run under `ulimit -v` (sanitizers cannot start there).
 
 RT=${1:-./raytracer}
@@ -32,7 +32,8 @@ solid_ppm() {
     while [ $n -gt 0 ]; do printf "$px"; n=$((n - 1)); done
 }
 
-for tool in "$DIFF" "$T/test_scene" "$T/test_trace"; do
+UNITS="test_scene test_trace test_mem"
+for tool in "$DIFF" $(for u in $UNITS; do echo "$T/$u"; done); do
     [ -x "$tool" ] || { echo "FAIL $tool is not built: run 'make test'"; exit 1; }
 done
 
@@ -40,7 +41,7 @@ done
 SCENES=$(ls "$T"/scenes/*.txt)
 
 # ---------------------------------------------------------------- unit tests
-for u in test_scene test_trace test_mem; do
+for u in $UNITS; do
     if out=$("$T/$u" 2>&1); then pass "unit $u: $(echo "$out" | tail -n 1)"
     else fail "unit $u" "$(echo "$out" | tail -n 5 | tr '\n' ' ')"; fi
 done

@@ -49,6 +49,16 @@ static int block_aligned(const void *p, size_t n)
     return ok;
 }
 
+/* P resized to N bytes by mem_realloc; a failure is a failed check */
+static unsigned char *resize(unsigned char *p, size_t n)
+{
+    unsigned char *q = mem_realloc(p, n);
+    CHECK(q != NULL);
+    return q;
+}
+
+static size_t min_size(size_t a, size_t b) { return a < b ? a : b; }
+
 /* one block grown by doubling from 64 bytes to 64 MB, the way the reader's
  * arrays grow, then shrunk step by step, its contents checked each time */
 static void doubling(unsigned seed)
@@ -57,8 +67,7 @@ static void doubling(unsigned seed)
     unsigned char *p = NULL;
     int ok = 1, al = 1;
     for (; n <= 64 * MB; n *= 2) {
-        unsigned char *q = mem_realloc(p, n);
-        CHECK(q != NULL);
+        unsigned char *q = resize(p, n);
         if (q == NULL) break;
         p = q;
         ok &= holds(p, have, seed);
@@ -69,8 +78,7 @@ static void doubling(unsigned seed)
     CHECK(ok);
     CHECK(al);
     for (n = have / 3; p != NULL && n >= 64; n /= 3) {
-        unsigned char *q = mem_realloc(p, n);
-        CHECK(q != NULL);
+        unsigned char *q = resize(p, n);
         if (q == NULL) break;
         p = q;
         CHECK(holds(p, n, seed));
@@ -89,13 +97,12 @@ static void edges(void)
     for (i = 0; i < sizeof sizes / sizeof sizes[0]; i++)
         for (j = 0; j < sizeof sizes / sizeof sizes[0]; j++) {
             unsigned char *p = mem_alloc(sizes[i]), *q;
-            size_t keep = sizes[i] < sizes[j] ? sizes[i] : sizes[j];
+            size_t keep = min_size(sizes[i], sizes[j]);
             CHECK(p != NULL);
             if (p == NULL) continue;
             CHECK(block_aligned(p, sizes[i]));
             fill(p, 0, sizes[i], (unsigned)(i * 7 + j));
-            q = mem_realloc(p, sizes[j]);
-            CHECK(q != NULL);
+            q = resize(p, sizes[j]);
             if (q == NULL) {
                 mem_free(p);
                 continue;
@@ -114,17 +121,20 @@ static void interleaved(void)
     enum { K = 6 };
     unsigned char *p[K] = {0};
     size_t n = 32 * 1024, have = 0;
-    int k, ok = 1;
-    for (; n <= 16 * MB; n *= 2) {
+    int k, ok = 1, failed = 0;
+    /* on a failure, the round stops and HAVE stays what every block holds */
+    for (; n <= 16 * MB && !failed; n *= 2) {
         for (k = 0; k < K; k++) {
-            unsigned char *q = mem_realloc(p[k], n);
-            CHECK(q != NULL);
-            if (q == NULL) continue;
+            unsigned char *q = resize(p[k], n);
+            if (q == NULL) {
+                failed = 1;
+                break;
+            }
             p[k] = q;
             ok &= holds(p[k], have, (unsigned)k) && block_aligned(p[k], n);
             fill(p[k], have, n, (unsigned)k);
         }
-        have = n;
+        if (!failed) have = n;
     }
     for (k = 0; k < K; k++) {
         ok &= p[k] != NULL && holds(p[k], have, (unsigned)k);
@@ -133,7 +143,7 @@ static void interleaved(void)
     CHECK(ok);
 }
 
-/* a block resized at random between 1 byte and 12 MB, its kept part
+/* a block resized at random between 1 byte and 16 MB, its kept part
  * checked each time */
 static void random_walk(void)
 {
@@ -146,11 +156,10 @@ static void random_walk(void)
         size_t n = (size_t)1 << (r % 24), keep;
         unsigned char *q;
         n += (size_t)(xorshift(&st) % n);
-        q = mem_realloc(p, n);
-        CHECK(q != NULL);
+        q = resize(p, n);
         if (q == NULL) break;
         p = q;
-        keep = have < n ? have : n;
+        keep = min_size(have, n);
         ok &= holds(p, keep, 3) && block_aligned(p, n);
         fill(p, keep, n, 3);
         have = n;

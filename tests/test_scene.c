@@ -110,6 +110,32 @@ static int same_bits(double a, double b)
     return memcmp(&a, &b, sizeof a) == 0;
 }
 
+/* memcmp over N bytes, where N == 0 allows null pointers */
+static int same_bytes(const void *p, const void *q, size_t n)
+{
+    return n == 0 || memcmp(p, q, n) == 0;
+}
+
+/* A and B hold the same scene, bit for bit */
+static int same_scene(const Scene *a, const Scene *b)
+{
+    return a->width == b->width && a->height == b->height && a->max_depth == b->max_depth &&
+           same_bytes(a->background, b->background, sizeof a->background) &&
+           same_bytes(a->ambient, b->ambient, sizeof a->ambient) && a->nmat == b->nmat &&
+           a->ncam == b->ncam && a->nlight == b->nlight && a->nsph == b->nsph && a->ntri == b->ntri &&
+           same_bytes(a->mat, b->mat, a->nmat * sizeof *a->mat) &&
+           same_bytes(a->cam, b->cam, a->ncam * sizeof *a->cam) &&
+           same_bytes(a->light, b->light, a->nlight * sizeof *a->light) &&
+           same_bytes(a->sph_x, b->sph_x, a->nsph * sizeof *a->sph_x) &&
+           same_bytes(a->sph_y, b->sph_y, a->nsph * sizeof *a->sph_y) &&
+           same_bytes(a->sph_z, b->sph_z, a->nsph * sizeof *a->sph_z) &&
+           same_bytes(a->sph_r, b->sph_r, a->nsph * sizeof *a->sph_r) &&
+           same_bytes(a->sph_mat, b->sph_mat, a->nsph * sizeof *a->sph_mat) &&
+           same_bytes(a->sph_order, b->sph_order, a->nsph * sizeof *a->sph_order) &&
+           same_bytes(a->tri_v, b->tri_v, 9 * (size_t)a->ntri * sizeof *a->tri_v) &&
+           same_bytes(a->tri_mat, b->tri_mat, a->ntri * sizeof *a->tri_mat);
+}
+
 static int rnd(uint64_t *s, int n)
 {
     return (int)(xorshift(s) % (uint64_t)n);
@@ -883,13 +909,12 @@ static void test_nul(void)
                                    i % 37, "");
         for (k = 0; k < sizeof at / sizeof at[0]; k++) {
             size_t x = k + 1 == sizeof at / sizeof at[0] ? len - 1 : at[k] + 3 * (size_t)bom;
-            unsigned line = 1;
-            size_t j;
+            unsigned line;
             Scene sc;
             int rc;
             char keep = text[x];
-            for (j = 0; j < x; j++) line += text[j] == '\n';
             text[x] = '\0';
+            line = 1 + (unsigned)count_lines(text);
             rc = parse_len(&sc, text, len, 1, diag);
             text[x] = keep;
             if (line > 7)
@@ -915,8 +940,6 @@ static void test_nul(void)
  * that overflow or pass 1e18), blanks and tabs of every width, commas,
  * material indices with signs, leading zeros or too many digits, CRLF and
  * a last line with no line end. */
-static int same_scene(const Scene *a, const Scene *b);
-
 static void random_field(uint64_t *st, char *out)
 {
     int fast;
@@ -931,10 +954,11 @@ static void random_field(uint64_t *st, char *out)
 static void test_quick_path(void)
 {
     static const char *const blanks[] = {" ", "  ", "\t", " \t", ""};
-    static const char *const mats[] = {"0", "0", "0", "00", "+0", "-0", "0000000000", "1", "07"};
+    static const char *const mats[] = {"0", "0", "0", "00", "+0", "-0", "0000000000", "1", "07",
+                                       "2147483648", "9999999999"};
     static char a[4096], b[4096], da[DIAG_CAP], db[DIAG_CAP];
     uint64_t st = UINT64_C(0x2545f4914f6cdd1d);
-    int k, nsame = 0, ngood = 0, nfail = 0;
+    int k, nsame = 0, ngood = 0, nshown = 0;
     for (k = 0; k < 6000; k++) {
         char f[10][128], body[2048];
         const char *eol = rnd(&st, 4) == 0 ? "\r\n" : rnd(&st, 8) == 0 ? "" : "\n";
@@ -964,7 +988,7 @@ static void test_quick_path(void)
         rb = parse(&sb, b, db);
         if (ra == rb && strcmp(da, db) == 0 && (ra != 0 || same_scene(&sa, &sb))) {
             nsame++;
-        } else if (nfail++ < 5) {
+        } else if (nshown++ < 5) {
             fprintf(stderr, "  quick path: \"%s\": rc %d / %d, diag:\n%s---\n%s", body, ra, rb, da, db);
         }
         ngood += ra == 0;
@@ -974,35 +998,6 @@ static void test_quick_path(void)
     CHECK(nsame == 6000);
     CHECK(ngood > 2000);                    /* most lines are good ones */
     CHECK(ngood < 5500);                    /* and some are errors */
-}
-
-/* A big file (7 MB, so that it is read in parts) parsed on 2, 3 and 8
- * threads gives what one thread gives: the same Scene, bit for bit, and
- * the same messages - for a good file, with materials, cameras, lights
- * and the G entry here and there, and for each way a part can go wrong. */
-/* memcmp over N bytes, where N == 0 allows null pointers */
-static int same_bytes(const void *p, const void *q, size_t n)
-{
-    return n == 0 || memcmp(p, q, n) == 0;
-}
-
-static int same_scene(const Scene *a, const Scene *b)
-{
-    return a->width == b->width && a->height == b->height && a->max_depth == b->max_depth &&
-           same_bytes(a->background, b->background, sizeof a->background) &&
-           same_bytes(a->ambient, b->ambient, sizeof a->ambient) && a->nmat == b->nmat &&
-           a->ncam == b->ncam && a->nlight == b->nlight && a->nsph == b->nsph && a->ntri == b->ntri &&
-           same_bytes(a->mat, b->mat, a->nmat * sizeof *a->mat) &&
-           same_bytes(a->cam, b->cam, a->ncam * sizeof *a->cam) &&
-           same_bytes(a->light, b->light, a->nlight * sizeof *a->light) &&
-           same_bytes(a->sph_x, b->sph_x, a->nsph * sizeof *a->sph_x) &&
-           same_bytes(a->sph_y, b->sph_y, a->nsph * sizeof *a->sph_y) &&
-           same_bytes(a->sph_z, b->sph_z, a->nsph * sizeof *a->sph_z) &&
-           same_bytes(a->sph_r, b->sph_r, a->nsph * sizeof *a->sph_r) &&
-           same_bytes(a->sph_mat, b->sph_mat, a->nsph * sizeof *a->sph_mat) &&
-           same_bytes(a->sph_order, b->sph_order, a->nsph * sizeof *a->sph_order) &&
-           same_bytes(a->tri_v, b->tri_v, 9 * (size_t)a->ntri * sizeof *a->tri_v) &&
-           same_bytes(a->tri_mat, b->tri_mat, a->ntri * sizeof *a->tri_mat);
 }
 
 enum { BIG_LINES = 200000 };
@@ -1049,6 +1044,10 @@ static size_t big_text(char *t, int variant)
     return n;
 }
 
+/* A big file (7 MB, so that it is read in parts) parsed on 2, 3 and 8
+ * threads gives what one thread gives: the same Scene, bit for bit, and
+ * the same messages - for a good file, with materials, cameras, lights
+ * and the G entry here and there, and for each way a part can go wrong. */
 static void test_big_parts(void)
 {
     char *text = malloc((size_t)BIG_LINES * 64), *d1 = malloc(DIAG_CAP), *dn = malloc(DIAG_CAP);
@@ -1073,14 +1072,14 @@ static void test_big_parts(void)
                   : variant == 2 ? rc1 == 0 && (quiet || count_lines(d1) == 1)
                   : variant == 9 ? rc1 == 0 && (quiet ? d1[0] == '\0' : count_lines(d1) == 21)
                   : rc1 == -1 && d1[0] != '\0');
-            for (k = 0; k < 3; k++) {
+            for (k = 0; k < (int)(sizeof threads / sizeof threads[0]); k++) {
                 Scene many;
                 int rcn = parse_threads(&many, text, len, quiet, dn, threads[k]);
                 CHECK(rcn == rc1 && strcmp(d1, dn) == 0);
                 CHECK(rcn != 0 || same_scene(&one, &many));
-                if (rcn == 0) scene_free(&many);
+                scene_free(&many);              /* zeroed when it failed */
             }
-            if (rc1 == 0) scene_free(&one);
+            scene_free(&one);
         }
     }
     free(text);

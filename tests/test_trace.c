@@ -671,6 +671,15 @@ static int same_grid(const Grid *g, const Grid *h)
                                    (size_t)g->top.n[0] * g->top.n[1] * g->top.n[2] * sizeof *g->cell_sub) == 0);
 }
 
+/* tie J (0 to 9) of the big cloud: a sphere and a triangle both at t = 5
+ * from (X, Y, 20) down -z, the sphere written first when FIRST */
+static void tie_at(int j, int *x, int *y, int *first)
+{
+    *x = j * 2 - 10;
+    *y = 9 - j * 2;
+    *first = j % 2;
+}
+
 /* Scenes big enough for the build to be split (a surface: a sphere of
  * 32768 triangles in a box; a volume: 70000 random small spheres and
  * triangles, which the grid numbers in an order of its own): the grid
@@ -700,8 +709,9 @@ static void test_parallel_build(void)
                  * and a triangle both at t = 5 from (x, y, 20) down -z; the
                  * one written first wins */
                 if (k % 3500 == 0) {
-                    int x = k / 3500 * 2 - 10, y = 9 - k / 3500 * 2, first = k / 3500 % 2;
+                    int x, y, first;
                     char sph[64], tri[128];
+                    tie_at(k / 3500, &x, &y, &first);
                     snprintf(sph, sizeof sph, "S (%d %d 14) 1 0\n", x, y);
                     snprintf(tri, sizeof tri, "T (%d %d 15) (%d %d 15) (%d %d 15) 0\n", x - 1, y - 1,
                              x + 3, y - 1, x - 1, y + 3);
@@ -717,15 +727,16 @@ static void test_parallel_build(void)
         CHECK(grid_build(&one, &sc, 0, 1) == 0);
         /* the surface has sub-grids, the volume its own order */
         CHECK(scene == 0 ? one.nsub > 0 && one.id == NULL : one.id != NULL);
-        for (k = 0; scene == 1 && k < 35000; k += 3500) {
-            int x = k / 3500 * 2 - 10, y = 9 - k / 3500 * 2, first = k / 3500 % 2;
+        for (k = 0; scene == 1 && k < 10; k++) {
+            int x, y, first;
             Ray r;
             Hit h;
+            tie_at(k, &x, &y, &first);
             ray_init(&r, v3(x, y, 20), v3(0, 0, -1));
             CHECK(grid_nearest(&one, &r, 0, INFINITY, &h) && h.t == 5 &&
                   (first ? h.prim >= sc.ntri : h.prim < sc.ntri));
         }
-        for (k = 0; k < 4; k++) {
+        for (k = 0; k < (int)(sizeof threads / sizeof threads[0]); k++) {
             CHECK(grid_build(&many, &sc, 0, threads[k]) == 0);
             CHECK(same_grid(&one, &many));
             grid_free(&many);
