@@ -226,20 +226,20 @@ typedef struct Query {
     double tmin, tmax;
     double slack;           /* how far float hit distances may be off */
     int    wide;            /* double-precision triangle tests */
-    int    any;             /* any hit will do (shadow rays) */
     int    found;
     Hit    best;
 } Query;
 
 /* T is within query Q's range: (tmin, tmax), or once there is a best hit
  * (tmin, best.t], since a tie at best.t can still win */
-HOT int in_query(const Query *q, double t)
+HOT int in_query(const Query *q, double t, int any)
 {
+    if (any) return in_range(t, q->tmin, q->tmax, 0);   /* never found */
     return in_range(t, q->tmin, q->found ? q->best.t : q->tmax, q->found);
 }
 
 /* Test primitive P for a hit within query Q's range: 1 and *tout, or 0. */
-HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, const Query *q, double *tout)
+HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, const Query *q, int any, double *tout)
 {
     double t0, t1;
     if (p < g->ntri) {
@@ -251,13 +251,13 @@ HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, const Query *q, doubl
             if (!tri_test_f(r, v, &t)) return 0;
             t0 = t;
         }
-        if (!in_query(q, t0)) return 0;
+        if (!in_query(q, t0, any)) return 0;
         *tout = t0;
         return 1;
     }
     if (!sph_roots(r, g->sph + 4 * (size_t)(p - g->ntri), &t0, &t1)) return 0;
-    if (in_query(q, t0)) *tout = t0;
-    else if (in_query(q, t1)) *tout = t1;
+    if (in_query(q, t0, any)) *tout = t0;
+    else if (in_query(q, t1, any)) *tout = t1;
     else return 0;
     return 1;
 }
@@ -265,9 +265,9 @@ HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, const Query *q, doubl
 /* Primitive P is hit at T (within the query's range: in_query): 1 when
  * that answers the query (an any hit); a nearer hit, or one at the same t
  * written earlier, becomes the best. */
-HOT int keep(const Grid *g, uint32_t p, double t, Query *q)
+HOT int keep(const Grid *g, uint32_t p, double t, Query *q, int any)
 {
-    if (q->any) {
+    if (any) {
         q->best.prim = p;
         return 1;
     }
@@ -280,10 +280,10 @@ HOT int keep(const Grid *g, uint32_t p, double t, Query *q)
 }
 
 /* Test primitive P for query Q: 1 when that answers it. */
-HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q)
+HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q, int any)
 {
     double t;
-    return test_prim(g, r, p, q, &t) && keep(g, p, t, q);
+    return test_prim(g, r, p, q, any, &t) && keep(g, p, t, q, any);
 }
 
 #if GRID_SIMD
@@ -293,7 +293,7 @@ HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q)
  * decides it in double. Then each hit is weighed as take weighs it. N:
  * the lanes in use (1 to 4; the rest repeat lane 0, which is harmless:
  * a primitive weighed twice changes nothing). */
-static int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q)
+HOT int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q, int any)
 {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     const float *v0 = g->tri_v + 9 * (size_t)id[0];
@@ -332,17 +332,28 @@ static int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *
                                 det));
     for (k = 0; k < n; k++) {
         if (zmask >> k & 1) {
-            if (take(g, r, id[k], q)) return 1;
-        } else if ((hits >> k & 1) && in_query(q, t[k]) && keep(g, id[k], t[k], q)) {
+            if (take(g, r, id[k], q, any)) return 1;
+        } else if ((hits >> k & 1) && in_query(q, t[k], any) && keep(g, id[k], t[k], q, any)) {
             return 1;
         }
     }
     return 0;
 }
+
+/* take4 made once for each kind of query, each with the kind fixed */
+static int take4_nearest(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q)
+{
+    return take4(g, r, id, n, q, 0);
+}
+
+static int take4_any(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q)
+{
+    return take4(g, r, id, n, q, 1);
+}
 #endif
 
 /* Test the primitives of CELL; 1 when the query is answered (any) */
-HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
+HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q, int any)
 {
     const uint32_t *p = g->cell_prims + g->cell_start[cell];
     const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
@@ -360,17 +371,17 @@ HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q)
         if (batching && *p < g->ntri) {
             batch[n++] = *p;
             if (n == 4) {
-                if (take4(g, r, batch, 4, q)) return 1;
+                if ((any ? take4_any : take4_nearest)(g, r, batch, 4, q)) return 1;
                 n = 0;
             }
             continue;
         }
 #endif
-        if (take(g, r, *p, q)) return 1;
+        if (take(g, r, *p, q, any)) return 1;
     }
 #if GRID_SIMD
-    if (n == 1) return take(g, r, batch[0], q);
-    if (n > 1) return take4(g, r, batch, n, q);
+    if (n == 1) return take(g, r, batch[0], q, any);
+    if (n > 1) return (any ? take4_any : take4_nearest)(g, r, batch, n, q);
 #endif
     return 0;
 }
@@ -421,16 +432,22 @@ HOT int clip(const double lo[3], const double hi[3], const Ray *r, double *ta, d
     return t0 <= t1;                          /* false for NaN too */
 }
 
+static int walk_sub_nearest(const Grid *g, const GridLevel *L, const Ray *r, double ta,
+                            double tb, Query *q);
+static int walk_sub_any(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
+                        Query *q);
+
 /* Walk level L with a 3D-DDA over t in [ta, tb], which the caller has
  * clipped to L's box; on the top level (SUBS) a cell with a sub-grid is
  * walked in turn. Returns 1
  * when the query is answered: an any hit, or a nearest hit that precedes
  * the far wall of its cell by the slack, so no later cell can hold a nearer
  * one. */
-/* (inline: the top-level walk is then inlined into query; as a call,
- * shadow-ray-bound scenes ran 5% slower) */
-static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta,
-                             double tb, Query *q, int subs)
+/* (inlined, with ANY fixed: the top level into each query, a sub-grid's
+ * walk into walk_sub_nearest and walk_sub_any; as one call taking both as
+ * arguments, shadow-ray-bound scenes ran 5% slower) */
+HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
+                   Query *q, int subs, int any)
 {
     double t0 = ta, t1 = tb, tx, ty, tz;
     Axis x, y, z;
@@ -450,7 +467,7 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
         } else {
             if (ty < tz) { texit = ty; axis = 1; } else { texit = tz; axis = 2; }
         }
-        if (g->cell_start[cell] != g->cell_start[cell + 1]) {
+        if (g->occupied[cell >> 6] >> (cell & 63) & 1) {
             int32_t s;
             if (subs && (s = g->cell_sub[cell]) >= 0) {
                 /* t0: where the walk entered this cell. Most rays that
@@ -458,12 +475,13 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
                  * primitives), and the clip tells before a call. */
                 const GridLevel *S = &g->sub[s];
                 double s0 = t0 - q->slack, s1 = texit + q->slack;
-                if (clip(S->lo, S->hi, r, &s0, &s1) && walk_level(g, S, r, s0, s1, q, 0)) return 1;
-            } else if (visit(g, r, cell, q)) {
+                if (clip(S->lo, S->hi, r, &s0, &s1) && (any ? walk_sub_any : walk_sub_nearest)(g, S, r, s0, s1, q))
+                    return 1;
+            } else if (visit(g, r, cell, q, any)) {
                 return 1;
             }
         }
-        if (q->found && q->best.t < texit - q->slack) return 1;
+        if (!any && q->found && q->best.t < texit - q->slack) return 1;
         if (texit > t1) return 0;
         t0 = texit;
         if (axis == 0) {
@@ -485,18 +503,31 @@ static inline int walk_level(const Grid *g, const GridLevel *L, const Ray *r, do
     }
 }
 
-/* Answer query Q (range and kind set), trying primitive HINT first (any
- * value; one that is not a primitive is skipped). */
-static int query(const Grid *g, const Ray *r, uint32_t hint, Query *q)
+/* a sub-grid's walk, made once for each kind of query */
+static int walk_sub_nearest(const Grid *g, const GridLevel *L, const Ray *r, double ta,
+                            double tb, Query *q)
+{
+    return walk_level(g, L, r, ta, tb, q, 0, 0);
+}
+
+static int walk_sub_any(const Grid *g, const GridLevel *L, const Ray *r, double ta, double tb,
+                        Query *q)
+{
+    return walk_level(g, L, r, ta, tb, q, 0, 1);
+}
+
+/* Answer query Q (range set; ANY: an any-hit query), trying primitive
+ * HINT first (any value; one that is not a primitive is skipped). */
+HOT int query(const Grid *g, const Ray *r, uint32_t hint, Query *q, int any)
 {
     uint32_t p;
     double m = v3_maxabs(r->o), ta, tb;
     q->wide = g->float_unsafe || m > GRID_FLOAT_MAX;
     q->found = 0;
-    if (hint < g->nprim && take(g, r, hint, q)) return 1;
+    if (hint < g->nprim && take(g, r, hint, q, any)) return 1;
     if (g->brute) {
         for (p = 0; p < g->nprim; p++)
-            if (take(g, r, p, q)) return 1;
+            if (take(g, r, p, q, any)) return 1;
         return q->found;
     }
     if (g->ncells == 0) return 0;
@@ -507,7 +538,7 @@ static int query(const Grid *g, const Ray *r, uint32_t hint, Query *q)
     q->slack = (m + g->maxabs) * GRID_ULPS;
     ta = q->tmin - q->slack;
     tb = q->tmax + q->slack;
-    return (clip(g->top.lo, g->top.hi, r, &ta, &tb) && walk_level(g, &g->top, r, ta, tb, q, 1)) ||
+    return (clip(g->top.lo, g->top.hi, r, &ta, &tb) && walk_level(g, &g->top, r, ta, tb, q, 1, any)) ||
            q->found;
 }
 
@@ -516,8 +547,7 @@ int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
     Query q;
     q.tmin = tmin;
     q.tmax = tmax;
-    q.any = 0;
-    if (!query(g, r, UINT32_MAX, &q)) return 0;
+    if (!query(g, r, UINT32_MAX, &q, 0)) return 0;
     *h = q.best;
     if (g->id != NULL) h->prim = g->id[h->prim];
     return 1;
@@ -534,8 +564,7 @@ int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_
     Query q;
     q.tmin = tmin;
     q.tmax = tmax;
-    q.any = 1;
-    if (!query(g, r, *hint, &q)) return 0;
+    if (!query(g, r, *hint, &q, 1)) return 0;
     *hint = q.best.prim;
     return 1;
 }
@@ -1056,6 +1085,20 @@ out:
     return rc;
 }
 
+/* One bit per cell of every level, set where the cell holds primitives:
+ * the walks' test of each cell they cross, in an array a 32nd the size of
+ * cell_start, so that more of it stays in the caches. */
+static int build_occupied(Grid *g)
+{
+    size_t c, nwords = (g->ncells + 63) / 64;
+    g->occupied = mem_alloc(nwords * sizeof *g->occupied);
+    if (g->occupied == NULL) return -1;
+    memset(g->occupied, 0, nwords * sizeof *g->occupied);
+    for (c = 0; c < g->ncells; c++)
+        g->occupied[c >> 6] |= (uint64_t)(g->cell_start[c] != g->cell_start[c + 1]) << (c & 63);
+    return 0;
+}
+
 int grid_build(Grid *g, const Scene *sc, int brute, int threads)
 {
     Part part[PAR_MAX];
@@ -1114,7 +1157,8 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);
     g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
     if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
-    ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0;
+    ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
+         build_occupied(g) == 0;
 done:
     if (ok) return 0;
     grid_free(g);
@@ -1131,5 +1175,6 @@ void grid_free(Grid *g)
     mem_free(g->cell_sub);
     mem_free(g->cell_start);
     mem_free(g->cell_prims);
+    mem_free(g->occupied);
     memset(g, 0, sizeof *g);
 }

@@ -59,6 +59,7 @@ typedef struct Grid {
     int32_t   *cell_sub;        /* per top cell: its sub-grid, or -1 */
     uint32_t  *cell_start;      /* top cells, then each sub-grid's; + 1 */
     uint32_t  *cell_prims;      /* primitive numbers, ascending in each cell */
+    uint64_t  *occupied;        /* a bit per cell: it holds primitives */
     size_t     ncells, nrefs;   /* all levels */
 } Grid;
 
