@@ -540,6 +540,19 @@ static Vec3 point_on(const Scene *sc, uint32_t p, uint64_t *st)
     return v3_madd(v3(sc->sph_x[p], sc->sph_y[p], sc->sph_z[p]), rand_dir(st), sc->sph_r[p]);
 }
 
+/* G's bit per cell is set exactly where the cell holds primitives, and
+ * the bits past the last cell are clear */
+static int occupied_ok(const Grid *g)
+{
+    size_t c, words = (g->ncells + 63) / 64;
+    for (c = 0; c < words * 64; c++) {
+        int bit = (int)(g->occupied[c / 64] >> (c % 64) & 1);
+        int full = c < g->ncells && g->cell_start[c] != g->cell_start[c + 1];
+        if (bit != full) return 0;
+    }
+    return 1;
+}
+
 /* N entries (see random_scene), NRAYS rays; THREADS for the build */
 static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int nrays, int threads)
 {
@@ -562,6 +575,7 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
         return;
     }
     CHECK(grid_build(&g, &sc, 0, threads) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
+    CHECK(occupied_ok(&g));
     CHECK(g.ncells > 1);
     /* a cloud this big is numbered in an order of the grid's own */
     CHECK(n > 65536 ? g.id != NULL : g.id == NULL);
@@ -725,6 +739,7 @@ static void test_parallel_build(void)
         }
         CHECK(sc.ntri + sc.nsph > 16384);
         CHECK(grid_build(&one, &sc, 0, 1) == 0);
+        CHECK(occupied_ok(&one));
         /* the surface has sub-grids, the volume its own order */
         CHECK(scene == 0 ? one.nsub > 0 && one.id == NULL : one.id != NULL);
         for (k = 0; scene == 1 && k < 10; k++) {
