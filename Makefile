@@ -22,7 +22,7 @@ mem.o: mem.c mem.h
 par.o: par.c par.h
 
 # -Wshadow: a test's own nfail or ncheck would hide check.h's counters
-tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h
+tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h
 	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
 
 tests/ppmdiff: tests/ppmdiff.c

@@ -43,6 +43,9 @@ typedef struct Lexer {
     long        nerrors, nwarnings;
     int         fatal;          /* out of memory: stop at once */
     Issues     *log;            /* a part's: warnings kept, not shown */
+    struct Source *src;         /* read in pieces: from here, again by the
+                                 * checks; NULL: the text is p .. end */
+    size_t      bom;            /* bytes of a byte-order mark skipped */
 } Lexer;
 
 /* What the line pass collects besides the Scene: lines for the checks that
@@ -991,16 +994,37 @@ static uint32_t map_materials(const MatIndex *mi, uint32_t *raw, uint32_t n, int
     return nbad;
 }
 
+/* resolve_materials' walk: the S and T lines so far, and where issues go */
+typedef struct MatWalk {
+    Scene          *sc;
+    const MatIndex *mi;
+    Issues         *is;
+    uint32_t        isph, itri;
+} MatWalk;
+
+/* line LINE, whose first byte past the blanks is C */
+static void walk_line(MatWalk *w, int c, unsigned long line)
+{
+    int32_t raw;
+    if (c == 'S' && w->isph < w->sc->nsph) raw = (int32_t)w->sc->sph_mat[w->isph++];
+    else if (c == 'T' && w->itri < w->sc->ntri) raw = (int32_t)w->sc->tri_mat[w->itri++];
+    else return;
+    if (slot_of(w->mi, raw) == UINT32_MAX)
+        add_issue(w->is, line, "%c: material %ld is not defined (no M entry)", c, (long)raw);
+}
+
+static void walk_pieces(Lexer *lx, MatWalk *w);
+
 /* Map the raw material indices of S and T to slots. If some are unknown,
  * nothing is mapped and each unknown one becomes an issue on its line, found
- * by walking the text again: every line parsed, so its first letter says
- * which entry it is. */
+ * by walking the text again (a file read in pieces is read again): every
+ * line parsed, so its first letter says which entry it is. */
 static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
 {
-    uint32_t isph = 0, itri = 0;
     unsigned long line = 0;
     const char *p;
     MatIndex mi;
+    MatWalk w;
     mat_index_init(&mi, sc);
     if (map_materials(&mi, sc->sph_mat, sc->nsph, 0) + map_materials(&mi, sc->tri_mat, sc->ntri, 0) == 0) {
         map_materials(&mi, sc->sph_mat, sc->nsph, 1);
@@ -1008,15 +1032,13 @@ static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
         mem_free(mi.table);
         return;
     }
-    for (p = lx->p; p < lx->end; p = line_after(p, lx->end)) {
-        const char *q = past_blanks(p);
-        line++;
-        if (*q == 'S' || *q == 'T') {
-            int32_t raw = (int32_t)(*q == 'S' ? sc->sph_mat[isph++] : sc->tri_mat[itri++]);
-            if (slot_of(&mi, raw) == UINT32_MAX)
-                add_issue(is, line, "%c: material %ld is not defined (no M entry)", *q, (long)raw);
-        }
-    }
+    w.sc = sc;
+    w.mi = &mi;
+    w.is = is;
+    w.isph = w.itri = 0;
+    if (lx->src != NULL) walk_pieces(lx, &w);
+    else
+        for (p = lx->p; p < lx->end; p = line_after(p, lx->end)) walk_line(&w, *past_blanks(p), ++line);
     mem_free(mi.table);
 }
 
@@ -1159,38 +1181,27 @@ static void text_free(Text *t)
     memset(t, 0, sizeof *t);
 }
 
-/* The whole file: mapped, or read() into one buffer. -1 with errno. */
-static int read_whole_file(const char *path, Text *t)
+/* The whole of the open file FD (ST: its fstat): mapped, or read() into
+ * one buffer. -1 with errno. */
+static int read_whole_file(int fd, const struct stat *st, Text *t)
 {
-    struct stat st;
     char *buf = NULL, *nb;
-    size_t cap, n = 0;
+    size_t cap = 65536, n = 0;
     ssize_t got;
-    int fd, saved;
+    int saved;
     memset(t, 0, sizeof *t);
-    fd = open(path, O_RDONLY);
-    if (fd < 0) return -1;
-    if (fstat(fd, &st) != 0) goto fail;
-    if (S_ISDIR(st.st_mode)) {
-        errno = EISDIR;
-        goto fail;
-    }
-    cap = 65536;
-    if (S_ISREG(st.st_mode) && st.st_size > 0) {
-        if ((uintmax_t)st.st_size >= SIZE_MAX / 2) {
+    if (S_ISREG(st->st_mode) && st->st_size > 0) {
+        if ((uintmax_t)st->st_size >= SIZE_MAX / 2) {
             errno = ENOMEM;
-            goto fail;
+            return -1;
         }
-        if (map_file(fd, (size_t)st.st_size, t) == 0) {
-            close(fd);
-            return 0;
-        }
-        cap = (size_t)st.st_size + 1;     /* +1: EOF is seen without a regrow */
+        if (map_file(fd, (size_t)st->st_size, t) == 0) return 0;
+        cap = (size_t)st->st_size + 1;     /* +1: EOF is seen without a regrow */
     }
     buf = mem_alloc(cap + 1);
     if (buf == NULL) {
         errno = ENOMEM;
-        goto fail;
+        return -1;
     }
     for (;;) {
         if (n == cap) {
@@ -1214,7 +1225,6 @@ static int read_whole_file(const char *path, Text *t)
         if (got == 0) break;
         n += (size_t)got;
     }
-    close(fd);
     buf[n] = '\0';
     t->buf = buf;
     t->len = n;
@@ -1222,7 +1232,6 @@ static int read_whole_file(const char *path, Text *t)
 fail:
     saved = errno;
     mem_free(buf);
-    close(fd);
     errno = saved;
     return -1;
 }
@@ -1437,6 +1446,33 @@ out:
     return done;
 }
 
+/* After the line pass into B: the error of a NUL on line NUL_LINE (0:
+ * none), the checks that span entries, the count of warnings not shown.
+ * 0, or -1 with SC freed. */
+static int parse_end(Scene *sc, Lexer *lx, Builder *b, unsigned long nul_line)
+{
+    if (nul_line > 0 && lx->nerrors <= SCENE_MAX_ERRORS)
+        error_at(lx, nul_line, "NUL byte in the file (not a text scene?)");
+    if (lx->nerrors == 0) check_scene(lx, b);
+    if (!lx->quiet && lx->nwarnings > SCENE_MAX_WARNINGS)
+        fprintf(lx->diag, "%s: warning: %ld more warnings\n", lx->path,
+                lx->nwarnings - SCENE_MAX_WARNINGS);
+    mem_free(b->mat_line);
+    mem_free(b->cam_line);
+    if (lx->nerrors > 0) {
+        scene_free(sc);
+        return -1;
+    }
+    return 0;
+}
+
+/* the UTF-8 byte-order mark (§3) at the start of BUF[0..LEN) */
+static int has_bom(const char *buf, size_t len)
+{
+    return len >= 3 && (unsigned char)buf[0] == 0xef && (unsigned char)buf[1] == 0xbb &&
+           (unsigned char)buf[2] == 0xbf;
+}
+
 /* Parse BUF[0..LEN) with BUF[LEN] == '\0'; may write into BUF. */
 static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads)
 {
@@ -1459,27 +1495,166 @@ static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads
         *ls = '\0';
         lx->end = ls;
     }
-    if (len >= 3 && (unsigned char)buf[0] == 0xef && (unsigned char)buf[1] == 0xbb &&
-        (unsigned char)buf[2] == 0xbf && lx->end >= buf + 3)
-        lx->p = buf + 3;                  /* §3: UTF-8 byte-order mark */
+    if (has_bom(buf, (size_t)(lx->end - buf))) lx->p = buf + 3;
     {
         const char *start = lx->p;
         if (!parse_parts(lx, &b, threads)) parse_lines(lx, &b);
-        if (nul_line > 0 && lx->nerrors <= SCENE_MAX_ERRORS)
-            error_at(lx, nul_line, "NUL byte in the file (not a text scene?)");
-        lx->p = start;
-        if (lx->nerrors == 0) check_scene(lx, &b);
+        lx->p = start;                  /* for the checks' walk */
     }
-    if (!lx->quiet && lx->nwarnings > SCENE_MAX_WARNINGS)
-        fprintf(lx->diag, "%s: warning: %ld more warnings\n", lx->path,
-                lx->nwarnings - SCENE_MAX_WARNINGS);
-    mem_free(b.mat_line);
-    mem_free(b.cam_line);
-    if (lx->nerrors > 0) {
-        scene_free(sc);
-        return -1;
+    return parse_end(sc, lx, &b, nul_line);
+}
+
+/* ------------------------------------------------------------------ */
+/* the one pass over a file read in pieces                            */
+
+/* A file that is not read on several threads is read in pieces into one
+ * buffer, each piece's whole lines parsed and the rest moved to the front
+ * for the next read. A page of the page cache mapped into the process costs
+ * about 1.4 us at its first touch on the machines measured (16 ms for a
+ * 44 MB file, each page touched once), where read() copies the same 44 MB
+ * in 4.3 ms into a buffer that stays in the caches. */
+#define SCENE_PIECE ((size_t)256 << 10)
+
+/* where the pieces come from: the file FD, or TEXT[0..LEN) (the tests') */
+typedef struct Source {
+    int         fd;
+    const char *text;
+    size_t      len, at;
+} Source;
+
+/* up to N bytes into DST: how many (0 at the end), or -1 with errno */
+static long source_read(Source *src, char *dst, size_t n)
+{
+    if (src->text == NULL) {
+        ssize_t got;
+        do got = read(src->fd, dst, n);
+        while (got < 0 && errno == EINTR);
+        return (long)got;
     }
-    return 0;
+    if (n > src->len - src->at) n = src->len - src->at;
+    memcpy(dst, src->text + src->at, n);
+    src->at += n;
+    return (long)n;
+}
+
+/* back to the start of SRC: 0, or -1 with errno */
+static int source_rewind(Source *src)
+{
+    if (src->text != NULL) {
+        src->at = 0;
+        return 0;
+    }
+    return lseek(src->fd, 0, SEEK_SET) == 0 ? 0 : -1;
+}
+
+/* resolve_materials' walk over the text read again in pieces: the first
+ * byte past the blanks of each line the pass read (lx->line of them) */
+static void walk_pieces(Lexer *lx, MatWalk *w)
+{
+    char buf[4096];
+    unsigned long line = 1;
+    size_t skip = lx->bom;
+    int start = 1;
+    long got = 0, i;
+    if (source_rewind(lx->src) != 0) {
+        error_at(lx, 0, "cannot read: %s", strerror(errno));
+        return;
+    }
+    while (line <= lx->line && (got = source_read(lx->src, buf, sizeof buf)) > 0)
+        for (i = 0; i < got && line <= lx->line; i++) {
+            if (skip > 0) {
+                skip--;
+                continue;
+            }
+            if (start && !is_blank(buf[i])) {
+                walk_line(w, buf[i], line);
+                start = 0;
+            }
+            if (buf[i] == '\n') {
+                line++;
+                start = 1;
+            }
+        }
+    if (got < 0) error_at(lx, 0, "cannot read: %s", strerror(errno));
+}
+
+/* the last line feed in BUF[0..N), or NULL */
+static char *last_lf(char *buf, size_t n)
+{
+    while (n > 0)
+        if (buf[--n] == '\n') return buf + n;
+    return NULL;
+}
+
+/* The one pass over SRC in pieces of PIECE bytes (at least 1; the buffer
+ * doubles while a line is longer), into SC: what parse_buffer gives for
+ * the whole text on one thread, message for message. */
+static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
+{
+    Builder b;
+    char *buf, *nb;
+    size_t cap = piece > 0 ? piece : 1, have = 0;
+    unsigned long nul_line = 0;
+    int end_of_text = 0, first = 1, failed = 0;
+    memset(&b, 0, sizeof b);
+    b.sc = sc;
+    lx->src = src;
+    buf = malloc(cap + 1);
+    if (buf == NULL) out_of_memory(lx);
+    while (!end_of_text && lx->nerrors <= SCENE_MAX_ERRORS && !lx->fatal) {
+        size_t lines, start = 0;
+        char *lf, *nul, saved;
+        while (have < cap) {            /* fill the buffer */
+            long got = source_read(src, buf + have, cap - have);
+            if (got < 0) {              /* the scene is dropped: no more lines */
+                error_at(lx, 0, "cannot read: %s", strerror(errno));
+                failed = 1;
+                break;
+            }
+            if (got == 0) {
+                end_of_text = 1;
+                break;
+            }
+            have += (size_t)got;
+        }
+        if (failed) break;
+        /* its whole lines: up to the last line feed, or all at the end */
+        lf = end_of_text ? NULL : last_lf(buf, have);
+        if (!end_of_text && lf == NULL) {       /* a line longer than the buffer */
+            if (cap > SIZE_MAX / 2 - 1 || (nb = realloc(buf, cap * 2 + 1)) == NULL) {
+                out_of_memory(lx);
+                break;
+            }
+            buf = nb;
+            cap *= 2;
+            continue;
+        }
+        lines = end_of_text ? have : (size_t)(lf - buf) + 1;
+        /* §4: a NUL is reported on its own line, after the lines before
+         * it; nothing after it is read */
+        nul = memchr(buf, '\0', lines);
+        if (nul != NULL) {
+            char *ls = nul, *q;
+            while (ls > buf && ls[-1] != '\n') ls--;
+            nul_line = lx->line + 1;
+            for (q = buf; (q = memchr(q, '\n', (size_t)(ls - q))) != NULL; q++) nul_line++;
+            lines = (size_t)(ls - buf);
+            end_of_text = 1;
+        }
+        if (first && has_bom(buf, lines)) start = lx->bom = 3;
+        first = 0;
+        saved = buf[lines];
+        buf[lines] = '\0';
+        lx->p = buf + start;
+        lx->end = buf + lines;
+        parse_lines(lx, &b);
+        buf[lines] = saved;
+        memmove(buf, buf + lines, have - lines);
+        have -= lines;
+    }
+    free(buf);
+    lx->p = lx->end = NULL;             /* the checks read SRC again */
+    return parse_end(sc, lx, &b, nul_line);
 }
 
 static void lex_init(Lexer *lx, const char *path, FILE *diag, int quiet)
@@ -1493,16 +1668,41 @@ static void lex_init(Lexer *lx, const char *path, FILE *diag, int quiet)
 int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
 {
     Lexer lx;
-    Text text;
-    int rc;
+    struct stat st;
+    int rc, fd, ok;
     memset(sc, 0, sizeof *sc);
     lex_init(&lx, path, diag, quiet);
-    if (read_whole_file(path, &text) != 0) {
+    fd = open(path, O_RDONLY);
+    ok = fd >= 0 && fstat(fd, &st) == 0;
+    if (ok && S_ISDIR(st.st_mode)) {
+        errno = EISDIR;
+        ok = 0;
+    }
+    if (!ok) {
         error_at(&lx, 0, "cannot read: %s", strerror(errno));
+        if (fd >= 0) close(fd);
         return -1;
     }
-    rc = parse_buffer(sc, &lx, text.buf, text.len, threads);
-    text_free(&text);
+    /* A regular file (which the checks can read again) in pieces, unless
+     * it is big enough for the parts on the threads; anything else whole. */
+    if (!S_ISREG(st.st_mode) ||
+        (threads >= 2 && (uintmax_t)st.st_size >= PARSE_SPLIT_MIN)) {
+        Text text;
+        if (read_whole_file(fd, &st, &text) != 0) {
+            error_at(&lx, 0, "cannot read: %s", strerror(errno));
+            close(fd);
+            return -1;
+        }
+        rc = parse_buffer(sc, &lx, text.buf, text.len, threads);
+        text_free(&text);
+    } else {
+        Source src;
+        src.fd = fd;
+        src.text = NULL;
+        src.len = src.at = 0;
+        rc = parse_pieces(sc, &lx, &src, SCENE_PIECE);
+    }
+    close(fd);
     return rc;
 }
 
@@ -1524,6 +1724,20 @@ int scene_parse(Scene *sc, const char *name, const char *text, size_t len,
     rc = parse_buffer(sc, &lx, buf, len, threads);
     free(buf);
     return rc;
+}
+
+int scene_parse_pieces(Scene *sc, const char *name, const char *text, size_t len,
+                       FILE *diag, int quiet, size_t piece)
+{
+    Lexer lx;
+    Source src;
+    memset(sc, 0, sizeof *sc);
+    lex_init(&lx, name, diag, quiet);
+    src.fd = -1;
+    src.text = text;
+    src.len = len;
+    src.at = 0;
+    return parse_pieces(sc, &lx, &src, piece);
 }
 
 void scene_free(Scene *sc)

@@ -66,6 +66,13 @@ int  scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
 int  scene_parse(Scene *sc, const char *name, const char *buf, size_t len,
                  FILE *diag, int quiet, int threads);
 
+/* scene_parse's answer, the messages too, with the text read as
+ * scene_load reads a file on one thread: in pieces of PIECE bytes (from 1;
+ * the buffer doubles while a line is longer). For the tests, which compare
+ * the two on every text. */
+int  scene_parse_pieces(Scene *sc, const char *name, const char *buf, size_t len,
+                        FILE *diag, int quiet, size_t piece);
+
 void scene_free(Scene *sc);          /* safe on a zeroed or half-built Scene */
 
 /* §3 number syntax and conversion, exposed for the unit tests: parses the

@@ -357,6 +357,29 @@ check "a 1 MB line: the message names line 6" grep -q "long_line.txt:6: error: S
 O=$(fresh fault-out)
 "$RT" -o "$O" "$F/long_comment.txt"
 check "a 1 MB comment line is read like any other" cmp -s "$O/long_comment_0.ppm" "$REF/p01_single_sphere_0.ppm"
+# A file is read in pieces of 256 KB: a file of a few pieces, with an
+# undefined material on its last line (found by reading the file again), and
+# the same after a byte-order mark; the line counted here by awk.
+{ cat "$S1"; awk 'BEGIN { for (i = 0; i < 40000; i++) printf "S (%d 0 -50) 0.5 0\n", i }'
+  echo 'S (0 0 -5) 1 9'; } >"$F/pieces.txt"
+n=$(awk 'END { print NR }' "$F/pieces.txt")
+{ printf '\357\273\277S (0 0 -5) 1 8\n'; cat "$F/pieces.txt"; } >"$F/pieces_bom.txt"
+O=$(fresh fault-out)
+"$RT" -j1 -o "$O" "$F/pieces.txt" 2>"$TMP/stderr"
+rc=$?
+check "pieces.txt ($(wc -c <"$F/pieces.txt") bytes): exit 1, the undefined material on its last line ($n)" \
+    [ $rc -eq 1 -a -z "$(ls -A "$O")" -a \
+      "$(cat "$TMP/stderr")" = "$F/pieces.txt:$n: error: S: material 9 is not defined (no M entry)" ]
+"$RT" -j1 -o "$O" "$F/pieces_bom.txt" 2>"$TMP/stderr"
+rc=$?
+check "the same after a byte-order mark and an S line: both undefined materials, lines 1 and $((n + 1))" \
+    [ $rc -eq 1 -a -z "$(ls -A "$O")" -a "$(cat "$TMP/stderr")" = "$(printf '%s\n%s' \
+      "$F/pieces_bom.txt:1: error: S: material 8 is not defined (no M entry)" \
+      "$F/pieces_bom.txt:$((n + 1)): error: S: material 9 is not defined (no M entry)")" ]
+# a scene from a pipe (read whole, not in pieces)
+O=$(fresh fault-out)
+cat "$S1" | "$RT" -o "$O" /dev/stdin
+check "a scene from a pipe is read like its file" cmp -s "$O/stdin_0.ppm" "$REF/p01_single_sphere_0.ppm"
 yes 'this is not a scene line' | head -n 10000000 >"$F/garbage.txt"
 run_fault "10 million lines of garbage" 1 "$F/garbage.txt"
 check "10 million lines of garbage: 20 errors, then too many errors" \

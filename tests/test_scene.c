@@ -9,6 +9,7 @@
 
 #include "scene.h"
 #include "check.h"
+#include "same_scene.h"
 
 enum { DIAG_CAP = 65536, TEXT_CAP = 65536 };
 
@@ -34,22 +35,63 @@ static void add(Text *t, const char *fmt, ...)
     t->n += (size_t)k;
 }
 
-/* scene_parse of TEXT[0..LEN) as "mem.txt" on THREADS threads; the
- * diagnostics into DIAG */
-static int parse_threads(Scene *sc, const char *text, size_t len, int quiet, char *diag, int threads)
+/* the diagnostics written to F (from its start) into DIAG; F closed */
+static void read_diag(FILE *f, char *diag)
 {
-    FILE *f = tmpfile();
     size_t n;
-    int rc;
-    if (f == NULL) {
-        perror("test_scene: tmpfile");
-        exit(2);
-    }
-    rc = scene_parse(sc, "mem.txt", text, len, f, quiet, threads);
     rewind(f);
     n = fread(diag, 1, DIAG_CAP - 1, f);
     diag[n] = '\0';
     fclose(f);
+}
+
+static FILE *diag_file(void)
+{
+    FILE *f = tmpfile();
+    if (f == NULL) {
+        perror("test_scene: tmpfile");
+        exit(2);
+    }
+    return f;
+}
+
+/* texts read in pieces that gave another answer than the whole text */
+static int npieces_bad, npieces_run;
+
+/* TEXT read in pieces as scene_load reads a file on one thread, at a few
+ * piece sizes: the same return, messages and Scene as the whole text
+ * (RC, DIAG, SC) */
+static void compare_pieces(const Scene *sc, const char *text, size_t len, int quiet, int rc,
+                           const char *diag)
+{
+    static const size_t small[] = {1, 2, 3, 5, 16, 64, 4096}, big[] = {4096, 65536};
+    static char pdiag[DIAG_CAP];
+    const size_t *piece = len <= 65536 ? small : big;
+    size_t np = len <= 65536 ? sizeof small / sizeof small[0] : sizeof big / sizeof big[0], i;
+    for (i = 0; i < np; i++) {
+        Scene ps;
+        FILE *f = diag_file();
+        int prc = scene_parse_pieces(&ps, "mem.txt", text, len, f, quiet, piece[i]);
+        read_diag(f, pdiag);
+        npieces_run++;
+        if (prc != rc || strcmp(pdiag, diag) != 0 || (rc == 0 && !same_scene(&ps, sc))) {
+            if (npieces_bad++ < 3)
+                fprintf(stderr, "  in pieces of %zu: rc %d (whole %d), diag:\n%s---\n%s", piece[i],
+                        prc, rc, pdiag, diag);
+        }
+        scene_free(&ps);
+    }
+}
+
+/* scene_parse of TEXT[0..LEN) as "mem.txt" on THREADS threads; the
+ * diagnostics into DIAG. Every text is also read in pieces
+ * (compare_pieces). */
+static int parse_threads(Scene *sc, const char *text, size_t len, int quiet, char *diag, int threads)
+{
+    FILE *f = diag_file();
+    int rc = scene_parse(sc, "mem.txt", text, len, f, quiet, threads);
+    read_diag(f, diag);
+    compare_pieces(sc, text, len, quiet, rc, diag);
     return rc;
 }
 
@@ -108,32 +150,6 @@ static int diag_is(const char *diag, int k, unsigned line, const char *kind)
 static int same_bits(double a, double b)
 {
     return memcmp(&a, &b, sizeof a) == 0;
-}
-
-/* memcmp over N bytes, where N == 0 allows null pointers */
-static int same_bytes(const void *p, const void *q, size_t n)
-{
-    return n == 0 || memcmp(p, q, n) == 0;
-}
-
-/* A and B hold the same scene, bit for bit */
-static int same_scene(const Scene *a, const Scene *b)
-{
-    return a->width == b->width && a->height == b->height && a->max_depth == b->max_depth &&
-           same_bytes(a->background, b->background, sizeof a->background) &&
-           same_bytes(a->ambient, b->ambient, sizeof a->ambient) && a->nmat == b->nmat &&
-           a->ncam == b->ncam && a->nlight == b->nlight && a->nsph == b->nsph && a->ntri == b->ntri &&
-           same_bytes(a->mat, b->mat, a->nmat * sizeof *a->mat) &&
-           same_bytes(a->cam, b->cam, a->ncam * sizeof *a->cam) &&
-           same_bytes(a->light, b->light, a->nlight * sizeof *a->light) &&
-           same_bytes(a->sph_x, b->sph_x, a->nsph * sizeof *a->sph_x) &&
-           same_bytes(a->sph_y, b->sph_y, a->nsph * sizeof *a->sph_y) &&
-           same_bytes(a->sph_z, b->sph_z, a->nsph * sizeof *a->sph_z) &&
-           same_bytes(a->sph_r, b->sph_r, a->nsph * sizeof *a->sph_r) &&
-           same_bytes(a->sph_mat, b->sph_mat, a->nsph * sizeof *a->sph_mat) &&
-           same_bytes(a->sph_order, b->sph_order, a->nsph * sizeof *a->sph_order) &&
-           same_bytes(a->tri_v, b->tri_v, 9 * (size_t)a->ntri * sizeof *a->tri_v) &&
-           same_bytes(a->tri_mat, b->tri_mat, a->ntri * sizeof *a->tri_mat);
 }
 
 static int rnd(uint64_t *s, int n)
@@ -885,6 +901,43 @@ static void test_values(void)
  * first line (with and without a byte-order mark), near and across the
  * 64 KB blocks the reader searches ahead, on the last byte. Line 7 is an
  * error of its own. */
+/* Texts whose reading in pieces has corners of its own, each read whole
+ * and in pieces (parse compares the two): undefined materials found by
+ * reading the text again, after a byte-order mark, on a last line without
+ * a line feed, after a NUL; lines longer than the pieces; CRLF. */
+static void test_pieces(void)
+{
+    static const char bom[] = "\xef\xbb\xbf";
+    char long_line[3000];
+    char *t = malloc(1 << 16);
+    Scene sc;
+    char diag[DIAG_CAP];
+    int k, before = npieces_run;
+    if (t == NULL) exit(2);
+    memset(long_line, ' ', sizeof long_line - 1);
+    long_line[sizeof long_line - 1] = '\0';
+    for (k = 0; k < 6; k++) {
+        int n = 0, rc;
+        if (k == 1 || k == 5) n += sprintf(t + n, "%sS (0 0 0) 1 8\n", bom);
+        n += sprintf(t + n, k == 2 ? "%s" : "", long_line);
+        n += sprintf(t + n, "%s", k == 3 ? "G 4 3 2 (0.5 0.25 0) (1 1 1)\r\n" : HEAD);
+        if (k == 3)
+            n += sprintf(t + n, "M 0 (0.1 0.1 0.1) (0.5 0.5 0.5) (0 0 0) 1 (0 0 0) 1 (1 1 1)\r\n"
+                                "C 0 (0 0 5) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\r\n");
+        n += sprintf(t + n, "T (0 0 0) (1 0 0) (0 1 0) 3\n# %s\nS (0 0 0) 1 0\n", long_line);
+        n += sprintf(t + n, "S%s(1 1 1) 2 4%s", k == 2 ? long_line : " ", k == 4 ? "" : "\n");
+        if (k == 5) t[n++] = '\0';             /* then no line is checked */
+        if (k != 4) n += sprintf(t + n, "S (0 0 0) 1 5\n");
+        rc = parse_len(&sc, t, (size_t)n, 0, diag);
+        CHECK(rc == -1 && (k == 5 ? strstr(diag, "NUL") != NULL
+                                  : strstr(diag, "material 3 is not defined") != NULL));
+        CHECK((k == 1) == (strstr(diag, ":1: error: S: material 8") != NULL));
+        scene_free(&sc);
+    }
+    free(t);
+    CHECK(npieces_run > before);
+}
+
 static void test_nul(void)
 {
     enum { LINES = 9000 };
@@ -1094,8 +1147,12 @@ int main(void)
     test_syntax();
     test_reporting();
     test_nul();
+    test_pieces();
     test_big_parts();
     test_quick_path();
     test_values();
+    /* every text above, read in pieces too, gave the same answers */
+    CHECK(npieces_run > 1000);
+    CHECK(npieces_bad == 0);
     return check_summary();
 }

@@ -28,7 +28,9 @@
  *    triangle with a computable normal;
  *  - the number reader (scene_read_number) at every field start of the
  *    input against an independent reading of the §3 grammar and strtod:
- *    same length, same bits, -1 exactly on overflow.
+ *    same length, same bits, -1 exactly on overflow;
+ *  - the input read in pieces (scene_parse_pieces, as scene_load reads a
+ *    file on one thread) gives the same return, messages and Scene.
  */
 #define _POSIX_C_SOURCE 200809L   /* fmemopen */
 #include <errno.h>
@@ -41,6 +43,7 @@
 
 #include "scene.h"
 #include "vec.h"
+#include "../same_scene.h"
 
 #define NAME "fuzz.txt"
 
@@ -65,6 +68,8 @@ static void fail(const char *fmt, ...)
 #define DIAG_CAP (1 << 20)
 static char  diag_buf[DIAG_CAP + 1];
 static FILE *diag;
+static char  pieces_buf[DIAG_CAP + 1];     /* the same, read in pieces */
+static FILE *pieces_diag;
 
 typedef struct DiagSummary {
     int nerr, nwarn;              /* lines, numbered or not, "too many"/"more" excluded */
@@ -513,12 +518,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 
     if (diag == NULL) {
         diag = fmemopen(diag_buf, DIAG_CAP, "w");
-        if (diag == NULL) {
+        pieces_diag = fmemopen(pieces_buf, DIAG_CAP, "w");
+        if (diag == NULL || pieces_diag == NULL) {
             perror("fuzz_scene: fmemopen");
             abort();
         }
     }
     rewind(diag);
+    rewind(pieces_diag);
 
     memset(&sc, 0x5a, sizeof sc);           /* scene_parse must set every field */
     rc = scene_parse(&sc, NAME, (const char *)data, size, diag, 0, 1);
@@ -534,6 +541,21 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 
     check_diag(diag_buf, (size_t)dlen, nlines, &ds);
     CHECK(rc == 0 || rc == -1, "scene_parse returns neither 0 nor -1");
+    {
+        /* read in pieces (as a file is on one thread) of 1 to 64 bytes,
+         * chosen by the input: the same answer, messages and Scene */
+        Scene ps;
+        long plen;
+        int prc = scene_parse_pieces(&ps, NAME, (const char *)data, size, pieces_diag, 0,
+                                     1 + (size > 0 ? data[size / 2] % 64 : 0));
+        fflush(pieces_diag);
+        plen = ftell(pieces_diag);
+        CHECK(prc == rc, "read in pieces: another return");
+        CHECK(plen == dlen && memcmp(pieces_buf, diag_buf, (size_t)dlen) == 0,
+              "read in pieces: other messages");
+        CHECK(rc != 0 || same_scene(&ps, &sc), "read in pieces: another Scene");
+        scene_free(&ps);
+    }
     if (rc == 0) {
         CHECK(ds.nerr == 0 && !ds.too_many, "success, yet an error printed");
         CHECK(memchr(data, '\0', size) == NULL, "a NUL byte accepted");
