@@ -37,8 +37,9 @@ typedef struct Lexer {
     FILE       *diag;
     int         quiet;
     const char *p;              /* cursor */
-    const char *end;            /* end of what is read: the text's '\0', or a
-                                 * part's end, just after a line feed */
+    const char *end;            /* end of what is read: the text's '\0', a
+                                 * part's end, just after a line feed, or a
+                                 * piece's, where a '\0' is written */
     unsigned long line;
     long        nerrors, nwarnings;
     int         fatal;          /* out of memory: stop at once */
@@ -1000,6 +1001,7 @@ typedef struct MatWalk {
     const MatIndex *mi;
     Issues         *is;
     uint32_t        isph, itri;
+    unsigned long   found;      /* undefined materials met */
 } MatWalk;
 
 /* line LINE, whose first byte past the blanks is C */
@@ -1009,8 +1011,10 @@ static void walk_line(MatWalk *w, int c, unsigned long line)
     if (c == 'S' && w->isph < w->sc->nsph) raw = (int32_t)w->sc->sph_mat[w->isph++];
     else if (c == 'T' && w->itri < w->sc->ntri) raw = (int32_t)w->sc->tri_mat[w->itri++];
     else return;
-    if (slot_of(w->mi, raw) == UINT32_MAX)
+    if (slot_of(w->mi, raw) == UINT32_MAX) {
+        w->found++;
         add_issue(w->is, line, "%c: material %ld is not defined (no M entry)", c, (long)raw);
+    }
 }
 
 static void walk_pieces(Lexer *lx, MatWalk *w);
@@ -1036,9 +1040,15 @@ static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
     w.mi = &mi;
     w.is = is;
     w.isph = w.itri = 0;
+    w.found = 0;
     if (lx->src != NULL) walk_pieces(lx, &w);
     else
         for (p = lx->p; p < lx->end; p = line_after(p, lx->end)) walk_line(&w, *past_blanks(p), ++line);
+    /* A file read again may have changed since the pass: then the walk
+     * may meet other lines, or none with an unknown material, and the
+     * indices, left unmapped, must not reach the renderer. */
+    if (w.isph != sc->nsph || w.itri != sc->ntri || w.found == 0)
+        error_at(lx, 0, "the file changed while it was read");
     mem_free(mi.table);
 }
 
@@ -1514,27 +1524,31 @@ static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads
  * 44 MB file, each page touched once), where read() copies the same 44 MB
  * in 4.3 ms into a buffer that stays in the caches. */
 #define SCENE_PIECE ((size_t)256 << 10)
+#define SCENE_PIECE_MAX (SIZE_MAX / 4)   /* a buffer that may still double */
 
-/* where the pieces come from: the file FD, or TEXT[0..LEN) (the tests') */
+/* where the pieces come from: the file FD, or TEXT[0..LEN) (the tests');
+ * PIECE: the size of the reads */
 typedef struct Source {
     int         fd;
     const char *text;
-    size_t      len, at;
+    size_t      len, at, piece;
 } Source;
 
-/* up to N bytes into DST: how many (0 at the end), or -1 with errno */
-static long source_read(Source *src, char *dst, size_t n)
+/* up to N bytes into DST: how many (0 at the end), or -1 with errno. A
+ * text gives short reads of 1 to N bytes, as a file may. */
+static ssize_t source_read(Source *src, char *dst, size_t n)
 {
     if (src->text == NULL) {
         ssize_t got;
         do got = read(src->fd, dst, n);
         while (got < 0 && errno == EINTR);
-        return (long)got;
+        return got;
     }
+    if (n > 1) n = 1 + src->at % n;
     if (n > src->len - src->at) n = src->len - src->at;
     memcpy(dst, src->text + src->at, n);
     src->at += n;
-    return (long)n;
+    return (ssize_t)n;
 }
 
 /* back to the start of SRC: 0, or -1 with errno */
@@ -1551,16 +1565,21 @@ static int source_rewind(Source *src)
  * byte past the blanks of each line the pass read (lx->line of them) */
 static void walk_pieces(Lexer *lx, MatWalk *w)
 {
-    char buf[4096];
+    char *buf = malloc(lx->src->piece);
     unsigned long line = 1;
     size_t skip = lx->bom;
     int start = 1;
-    long got = 0, i;
-    if (source_rewind(lx->src) != 0) {
-        error_at(lx, 0, "cannot read: %s", strerror(errno));
+    ssize_t got = 0, i;
+    if (buf == NULL) {
+        out_of_memory(lx);
         return;
     }
-    while (line <= lx->line && (got = source_read(lx->src, buf, sizeof buf)) > 0)
+    if (source_rewind(lx->src) != 0) {
+        error_at(lx, 0, "cannot read: %s", strerror(errno));
+        free(buf);
+        return;
+    }
+    while (line <= lx->line && (got = source_read(lx->src, buf, lx->src->piece)) > 0)
         for (i = 0; i < got && line <= lx->line; i++) {
             if (skip > 0) {
                 skip--;
@@ -1576,6 +1595,7 @@ static void walk_pieces(Lexer *lx, MatWalk *w)
             }
         }
     if (got < 0) error_at(lx, 0, "cannot read: %s", strerror(errno));
+    free(buf);
 }
 
 /* the last line feed in BUF[0..N), or NULL */
@@ -1587,25 +1607,32 @@ static char *last_lf(char *buf, size_t n)
 }
 
 /* The one pass over SRC in pieces of PIECE bytes (at least 1; the buffer
- * doubles while a line is longer), into SC: what parse_buffer gives for
- * the whole text on one thread, message for message. */
+ * doubles while a line is longer, so a line of L bytes costs up to 2L of
+ * memory, where a mapped file costs none), into SC: what parse_buffer
+ * gives for the whole text on one thread, message for message. But for a
+ * read that fails: the lines before it are parsed and say what they say,
+ * then "cannot read" (parse_buffer says only that); either way the scene
+ * is dropped. */
 static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
 {
     Builder b;
     char *buf, *nb;
-    size_t cap = piece > 0 ? piece : 1, have = 0;
+    size_t cap = piece < 1 ? 1 : piece > SCENE_PIECE_MAX ? SCENE_PIECE_MAX : piece, have = 0;
     unsigned long nul_line = 0;
     int end_of_text = 0, first = 1, failed = 0;
     memset(&b, 0, sizeof b);
     b.sc = sc;
+    src->piece = cap;
     lx->src = src;
+    /* malloc, not mem_alloc: a buffer this size is not worth a mapping of
+     * its own, and it is made once and stays in the caches */
     buf = malloc(cap + 1);
     if (buf == NULL) out_of_memory(lx);
     while (!end_of_text && lx->nerrors <= SCENE_MAX_ERRORS && !lx->fatal) {
         size_t lines, start = 0;
         char *lf, *nul, saved;
         while (have < cap) {            /* fill the buffer */
-            long got = source_read(src, buf + have, cap - have);
+            ssize_t got = source_read(src, buf + have, cap - have);
             if (got < 0) {              /* the scene is dropped: no more lines */
                 error_at(lx, 0, "cannot read: %s", strerror(errno));
                 failed = 1;
@@ -1618,21 +1645,10 @@ static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
             have += (size_t)got;
         }
         if (failed) break;
-        /* its whole lines: up to the last line feed, or all at the end */
-        lf = end_of_text ? NULL : last_lf(buf, have);
-        if (!end_of_text && lf == NULL) {       /* a line longer than the buffer */
-            if (cap > SIZE_MAX / 2 - 1 || (nb = realloc(buf, cap * 2 + 1)) == NULL) {
-                out_of_memory(lx);
-                break;
-            }
-            buf = nb;
-            cap *= 2;
-            continue;
-        }
-        lines = end_of_text ? have : (size_t)(lf - buf) + 1;
         /* §4: a NUL is reported on its own line, after the lines before
-         * it; nothing after it is read */
-        nul = memchr(buf, '\0', lines);
+         * it; nothing after it is read (so a NUL in a line longer than
+         * the buffer does not grow it) */
+        nul = memchr(buf, '\0', have);
         if (nul != NULL) {
             char *ls = nul, *q;
             while (ls > buf && ls[-1] != '\n') ls--;
@@ -1640,6 +1656,19 @@ static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
             for (q = buf; (q = memchr(q, '\n', (size_t)(ls - q))) != NULL; q++) nul_line++;
             lines = (size_t)(ls - buf);
             end_of_text = 1;
+        } else {
+            /* the whole lines: up to the last line feed, or all at the end */
+            lf = end_of_text ? NULL : last_lf(buf, have);
+            if (!end_of_text && lf == NULL) {   /* a line longer than the buffer */
+                if (cap > SCENE_PIECE_MAX || (nb = realloc(buf, cap * 2 + 1)) == NULL) {
+                    out_of_memory(lx);
+                    break;
+                }
+                buf = nb;
+                cap *= 2;
+                continue;
+            }
+            lines = end_of_text ? have : (size_t)(lf - buf) + 1;
         }
         if (first && has_bom(buf, lines)) start = lx->bom = 3;
         first = 0;
@@ -1699,7 +1728,7 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
         Source src;
         src.fd = fd;
         src.text = NULL;
-        src.len = src.at = 0;
+        src.len = src.at = src.piece = 0;
         rc = parse_pieces(sc, &lx, &src, SCENE_PIECE);
     }
     close(fd);
@@ -1736,7 +1765,7 @@ int scene_parse_pieces(Scene *sc, const char *name, const char *text, size_t len
     src.fd = -1;
     src.text = text;
     src.len = len;
-    src.at = 0;
+    src.at = src.piece = 0;
     return parse_pieces(sc, &lx, &src, piece);
 }
 

@@ -68,8 +68,8 @@ int  scene_parse(Scene *sc, const char *name, const char *buf, size_t len,
 
 /* scene_parse's answer, the messages too, with the text read as
  * scene_load reads a file on one thread: in pieces of PIECE bytes (from 1;
- * the buffer doubles while a line is longer). For the tests, which compare
- * the two on every text. */
+ * the buffer doubles while a line is longer), in short reads of varying
+ * length. For the tests, which compare the two on every text. */
 int  scene_parse_pieces(Scene *sc, const char *name, const char *buf, size_t len,
                         FILE *diag, int quiet, size_t piece);
 

@@ -376,6 +376,18 @@ check "the same after a byte-order mark and an S line: both undefined materials,
     [ $rc -eq 1 -a -z "$(ls -A "$O")" -a "$(cat "$TMP/stderr")" = "$(printf '%s\n%s' \
       "$F/pieces_bom.txt:1: error: S: material 8 is not defined (no M entry)" \
       "$F/pieces_bom.txt:$((n + 1)): error: S: material 9 is not defined (no M entry)")" ]
+# a 100 MB file of zero bytes, one line: its NUL is found in the first
+# piece, and the buffer does not grow to hold the line (ulimit -v 100 MB)
+if [ -z "${SKIP_ULIMIT_V:-}" ]; then
+    : >"$F/zeros.bin" && truncate -s 100M "$F/zeros.bin" 2>/dev/null ||
+        dd if=/dev/zero of="$F/zeros.bin" bs=1M count=100 2>/dev/null
+    O=$(fresh fault-out)
+    (ulimit -v 100000 && "$RT" -j1 -o "$O" "$F/zeros.bin" 2>"$TMP/stderr")
+    rc=$?
+    check "100 MB of NUL bytes in one line, in bounded memory: exit 1, the NUL on line 1" \
+        [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "$F/zeros.bin:1: error: NUL byte in the file (not a text scene?)" ]
+    rm -f "$F/zeros.bin"
+fi
 # a scene from a pipe (read whole, not in pieces)
 O=$(fresh fault-out)
 cat "$S1" | "$RT" -o "$O" /dev/stdin

@@ -896,11 +896,6 @@ static void test_values(void)
     scene_free(&sc);
 }
 
-/* §4 NUL: the text ends at the start of the NUL's line, which is reported
- * after the errors of the lines before it, wherever the NUL falls: in the
- * first line (with and without a byte-order mark), near and across the
- * 64 KB blocks the reader searches ahead, on the last byte. Line 7 is an
- * error of its own. */
 /* Texts whose reading in pieces has corners of its own, each read whole
  * and in pieces (parse compares the two): undefined materials found by
  * reading the text again, after a byte-order mark, on a last line without
@@ -919,7 +914,7 @@ static void test_pieces(void)
     for (k = 0; k < 6; k++) {
         int n = 0, rc;
         if (k == 1 || k == 5) n += sprintf(t + n, "%sS (0 0 0) 1 8\n", bom);
-        n += sprintf(t + n, k == 2 ? "%s" : "", long_line);
+        if (k == 2) n += sprintf(t + n, "%s", long_line);
         n += sprintf(t + n, "%s", k == 3 ? "G 4 3 2 (0.5 0.25 0) (1 1 1)\r\n" : HEAD);
         if (k == 3)
             n += sprintf(t + n, "M 0 (0.1 0.1 0.1) (0.5 0.5 0.5) (0 0 0) 1 (0 0 0) 1 (1 1 1)\r\n"
@@ -938,6 +933,11 @@ static void test_pieces(void)
     CHECK(npieces_run > before);
 }
 
+/* §4 NUL: the text ends at the start of the NUL's line, which is reported
+ * after the errors of the lines before it, wherever the NUL falls: in the
+ * first line (with and without a byte-order mark), near and across the
+ * 64 KB blocks the reader searches ahead, on the last byte. Line 7 is an
+ * error of its own. */
 static void test_nul(void)
 {
     enum { LINES = 9000 };
