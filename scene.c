@@ -1526,12 +1526,13 @@ static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads
 #define SCENE_PIECE ((size_t)256 << 10)
 #define SCENE_PIECE_MAX (SIZE_MAX / 4)   /* a buffer that may still double */
 
-/* where the pieces come from: the file FD, or TEXT[0..LEN) (the tests');
- * PIECE: the size of the reads */
+/* where the pieces come from: the file FD, or TEXT[0..LEN) (the tests'),
+ * read again as AGAIN[0..AGAIN_LEN) when AGAIN is not NULL (a file changed
+ * in between); PIECE: the size of the reads */
 typedef struct Source {
     int         fd;
-    const char *text;
-    size_t      len, at, piece;
+    const char *text, *again;
+    size_t      len, at, piece, again_len;
 } Source;
 
 /* up to N bytes into DST: how many (0 at the end), or -1 with errno. A
@@ -1555,6 +1556,10 @@ static ssize_t source_read(Source *src, char *dst, size_t n)
 static int source_rewind(Source *src)
 {
     if (src->text != NULL) {
+        if (src->again != NULL) {
+            src->text = src->again;
+            src->len = src->again_len;
+        }
         src->at = 0;
         return 0;
     }
@@ -1727,8 +1732,8 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
     } else {
         Source src;
         src.fd = fd;
-        src.text = NULL;
-        src.len = src.at = src.piece = 0;
+        src.text = src.again = NULL;
+        src.len = src.at = src.piece = src.again_len = 0;
         rc = parse_pieces(sc, &lx, &src, SCENE_PIECE);
     }
     close(fd);
@@ -1755,8 +1760,9 @@ int scene_parse(Scene *sc, const char *name, const char *text, size_t len,
     return rc;
 }
 
-int scene_parse_pieces(Scene *sc, const char *name, const char *text, size_t len,
-                       FILE *diag, int quiet, size_t piece)
+int scene_parse_changed(Scene *sc, const char *name, const char *text, size_t len,
+                        const char *again, size_t again_len, FILE *diag, int quiet,
+                        size_t piece)
 {
     Lexer lx;
     Source src;
@@ -1765,8 +1771,16 @@ int scene_parse_pieces(Scene *sc, const char *name, const char *text, size_t len
     src.fd = -1;
     src.text = text;
     src.len = len;
+    src.again = again;
+    src.again_len = again_len;
     src.at = src.piece = 0;
     return parse_pieces(sc, &lx, &src, piece);
+}
+
+int scene_parse_pieces(Scene *sc, const char *name, const char *text, size_t len,
+                       FILE *diag, int quiet, size_t piece)
+{
+    return scene_parse_changed(sc, name, text, len, NULL, 0, diag, quiet, piece);
 }
 
 void scene_free(Scene *sc)

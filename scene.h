@@ -73,6 +73,13 @@ int  scene_parse(Scene *sc, const char *name, const char *buf, size_t len,
 int  scene_parse_pieces(Scene *sc, const char *name, const char *buf, size_t len,
                         FILE *diag, int quiet, size_t piece);
 
+/* The same, but what is read again after the line pass (the lines of
+ * undefined materials) is AGAIN[0..AGAIN_LEN): a file that changed in
+ * between. For the tests. */
+int  scene_parse_changed(Scene *sc, const char *name, const char *buf, size_t len,
+                         const char *again, size_t again_len, FILE *diag, int quiet,
+                         size_t piece);
+
 void scene_free(Scene *sc);          /* safe on a zeroed or half-built Scene */
 
 /* §3 number syntax and conversion, exposed for the unit tests: parses the

@@ -931,6 +931,29 @@ static void test_pieces(void)
     }
     free(t);
     CHECK(npieces_run > before);
+    /* a file that changed before it was read again: an error, never a
+     * scene with its material indices unmapped. The walk reads only the
+     * lines' first letters, so a changed material index still gets the
+     * pass's message. */
+    {
+        static const char *const again[] = {
+            HEAD "T (0 0 0) (1 0 0) (0 1 0) 7\n",           /* a T for the S */
+            HEAD,                                            /* one S fewer */
+            HEAD "S (0 0 0) 1 0\n",                         /* the material defined */
+            HEAD "S (0 0 0) 1 7\n",                         /* no change */
+        };
+        const char *text = HEAD "S (0 0 0) 1 7\n";
+        for (k = 0; k < 4; k++) {
+            FILE *f = diag_file();
+            int rc = scene_parse_changed(&sc, "mem.txt", text, strlen(text), again[k],
+                                         strlen(again[k]), f, 0, 16);
+            read_diag(f, diag);
+            CHECK(rc == -1 && sc.nsph == 0 && sc.mat == NULL);
+            CHECK(strcmp(diag, k < 2 ? "mem.txt: error: the file changed while it was read\n"
+                                     : "mem.txt:4: error: S: material 7 is not defined (no M entry)\n") == 0);
+            scene_free(&sc);
+        }
+    }
 }
 
 /* §4 NUL: the text ends at the start of the NUL's line, which is reported
