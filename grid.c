@@ -1087,15 +1087,40 @@ out:
 
 /* One bit per cell of every level, set where the cell holds primitives:
  * the walks' test of each cell they cross, in an array a 32nd the size of
- * cell_start, so that more of it stays in the caches. */
-static int build_occupied(Grid *g)
+ * cell_start, so that more of it stays in the caches. Made on the parts'
+ * threads, each its own run of whole 64-bit words. */
+typedef struct OccPart {
+    Grid  *g;
+    size_t w0, w1;              /* words [w0, w1) */
+} OccPart;
+
+static void *part_occupied(void *arg)
 {
-    size_t c, nwords = (g->ncells + 63) / 64;
+    OccPart *pt = arg;
+    Grid *g = pt->g;
+    size_t w;
+    for (w = pt->w0; w < pt->w1; w++) {
+        size_t c0 = 64 * w, c1 = c0 + 64 < g->ncells ? c0 + 64 : g->ncells, c;
+        uint64_t bits = 0;
+        for (c = c0; c < c1; c++) bits |= (uint64_t)(g->cell_start[c] != g->cell_start[c + 1]) << (c - c0);
+        g->occupied[w] = bits;
+    }
+    return NULL;
+}
+
+static int build_occupied(Grid *g, int nparts)
+{
+    OccPart part[PAR_MAX];
+    size_t nwords = (g->ncells + 63) / 64;
+    int k;
     g->occupied = mem_alloc(nwords * sizeof *g->occupied);
     if (g->occupied == NULL) return -1;
-    memset(g->occupied, 0, nwords * sizeof *g->occupied);
-    for (c = 0; c < g->ncells; c++)
-        g->occupied[c >> 6] |= (uint64_t)(g->cell_start[c] != g->cell_start[c + 1]) << (c & 63);
+    for (k = 0; k < nparts; k++) {
+        part[k].g = g;
+        part[k].w0 = nwords * (size_t)k / (size_t)nparts;
+        part[k].w1 = nwords * (size_t)(k + 1) / (size_t)nparts;
+    }
+    par_run(part_occupied, part, sizeof *part, nparts);
     return 0;
 }
 
@@ -1158,7 +1183,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
     if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
     ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
-         build_occupied(g) == 0;
+         build_occupied(g, nparts) == 0;
 done:
     if (ok) return 0;
     grid_free(g);

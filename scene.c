@@ -891,7 +891,6 @@ static void parse_lines(Lexer *lx, Builder *b)
 /* ------------------------------------------------------------------ */
 /* checks that span entries (§4), run when every line parsed           */
 
-
 /* keep the SCENE_MAX_ERRORS + 1 lowest lines */
 static void add_issue(Issues *is, unsigned long line, const char *fmt, ...)
 {
@@ -1001,7 +1000,6 @@ typedef struct MatWalk {
     const MatIndex *mi;
     Issues         *is;
     uint32_t        isph, itri;
-    unsigned long   found;      /* undefined materials met */
 } MatWalk;
 
 /* line LINE, whose first byte past the blanks is C */
@@ -1011,10 +1009,8 @@ static void walk_line(MatWalk *w, int c, unsigned long line)
     if (c == 'S' && w->isph < w->sc->nsph) raw = (int32_t)w->sc->sph_mat[w->isph++];
     else if (c == 'T' && w->itri < w->sc->ntri) raw = (int32_t)w->sc->tri_mat[w->itri++];
     else return;
-    if (slot_of(w->mi, raw) == UINT32_MAX) {
-        w->found++;
+    if (slot_of(w->mi, raw) == UINT32_MAX)
         add_issue(w->is, line, "%c: material %ld is not defined (no M entry)", c, (long)raw);
-    }
 }
 
 static void walk_pieces(Lexer *lx, MatWalk *w);
@@ -1040,14 +1036,14 @@ static void resolve_materials(Lexer *lx, Scene *sc, Issues *is)
     w.mi = &mi;
     w.is = is;
     w.isph = w.itri = 0;
-    w.found = 0;
     if (lx->src != NULL) walk_pieces(lx, &w);
     else
         for (p = lx->p; p < lx->end; p = line_after(p, lx->end)) walk_line(&w, *past_blanks(p), ++line);
-    /* A file read again may have changed since the pass: then the walk
-     * may meet other lines, or none with an unknown material, and the
-     * indices, left unmapped, must not reach the renderer. */
-    if (w.isph != sc->nsph || w.itri != sc->ntri || w.found == 0)
+    /* A file read again may have changed since the pass. A walk that met
+     * every S and T entry met each unknown index too, as an issue; one
+     * that did not leaves indices unmapped, which must not reach the
+     * renderer. */
+    if (w.isph != sc->nsph || w.itri != sc->ntri)
         error_at(lx, 0, "the file changed while it was read");
     mem_free(mi.table);
 }
@@ -1483,6 +1479,19 @@ static int has_bom(const char *buf, size_t len)
            (unsigned char)buf[2] == 0xbf;
 }
 
+/* §4: a NUL is reported on its own line, after the lines before it, and
+ * nothing from the start of its line on is read. For the NUL at NUL in
+ * BUF, which starts at a line start: where its line starts, and in
+ * *BEFORE how many lines come before it. */
+static size_t nul_line_start(const char *buf, const char *nul, unsigned long *before)
+{
+    const char *ls = nul, *q;
+    while (ls > buf && ls[-1] != '\n') ls--;
+    *before = 0;
+    for (q = buf; (q = memchr(q, '\n', (size_t)(ls - q))) != NULL; q++) (*before)++;
+    return (size_t)(ls - buf);
+}
+
 /* Parse BUF[0..LEN) with BUF[LEN] == '\0'; may write into BUF. */
 static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads)
 {
@@ -1493,17 +1502,12 @@ static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads
     b.sc = sc;
     lx->p = buf;
     lx->end = buf + len;
-    /* §4: a NUL is reported on its own line, after the lines before it;
-     * nothing after it is read. */
     nul = memchr(buf, '\0', len);
     if (nul != NULL) {
-        char *ls = nul;
-        const char *q;
-        while (ls > buf && ls[-1] != '\n') ls--;
-        nul_line = 1;
-        for (q = buf; (q = memchr(q, '\n', (size_t)(ls - q))) != NULL; q++) nul_line++;
-        *ls = '\0';
-        lx->end = ls;
+        size_t ls = nul_line_start(buf, nul, &nul_line);
+        nul_line++;
+        buf[ls] = '\0';
+        lx->end = buf + ls;
     }
     if (has_bom(buf, (size_t)(lx->end - buf))) lx->p = buf + 3;
     {
@@ -1534,6 +1538,18 @@ typedef struct Source {
     const char *text, *again;
     size_t      len, at, piece, again_len;
 } Source;
+
+/* a source of the file FD, or (FD -1) of TEXT[0..LEN), read again as AGAIN */
+static void source_init(Source *src, int fd, const char *text, size_t len, const char *again,
+                        size_t again_len)
+{
+    memset(src, 0, sizeof *src);
+    src->fd = fd;
+    src->text = text;
+    src->len = len;
+    src->again = again;
+    src->again_len = again_len;
+}
 
 /* up to N bytes into DST: how many (0 at the end), or -1 with errno. A
  * text gives short reads of 1 to N bytes, as a file may. */
@@ -1650,16 +1666,12 @@ static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
             have += (size_t)got;
         }
         if (failed) break;
-        /* §4: a NUL is reported on its own line, after the lines before
-         * it; nothing after it is read (so a NUL in a line longer than
-         * the buffer does not grow it) */
+        /* a NUL ends the text (looked for in the whole buffer, so that a
+         * NUL in a line longer than the buffer does not grow it) */
         nul = memchr(buf, '\0', have);
         if (nul != NULL) {
-            char *ls = nul, *q;
-            while (ls > buf && ls[-1] != '\n') ls--;
-            nul_line = lx->line + 1;
-            for (q = buf; (q = memchr(q, '\n', (size_t)(ls - q))) != NULL; q++) nul_line++;
-            lines = (size_t)(ls - buf);
+            lines = nul_line_start(buf, nul, &nul_line);
+            nul_line += lx->line + 1;
             end_of_text = 1;
         } else {
             /* the whole lines: up to the last line feed, or all at the end */
@@ -1731,9 +1743,7 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
         text_free(&text);
     } else {
         Source src;
-        src.fd = fd;
-        src.text = src.again = NULL;
-        src.len = src.at = src.piece = src.again_len = 0;
+        source_init(&src, fd, NULL, 0, NULL, 0);
         rc = parse_pieces(sc, &lx, &src, SCENE_PIECE);
     }
     close(fd);
@@ -1768,12 +1778,7 @@ int scene_parse_changed(Scene *sc, const char *name, const char *text, size_t le
     Source src;
     memset(sc, 0, sizeof *sc);
     lex_init(&lx, name, diag, quiet);
-    src.fd = -1;
-    src.text = text;
-    src.len = len;
-    src.again = again;
-    src.again_len = again_len;
-    src.at = src.piece = 0;
+    source_init(&src, -1, text, len, again, again_len);
     return parse_pieces(sc, &lx, &src, piece);
 }
 
