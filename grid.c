@@ -665,24 +665,120 @@ static size_t level_cells(const GridLevel *L)
     return (size_t)L->n[0] * (size_t)L->n[1] * (size_t)L->n[2];
 }
 
-/* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L its
- * bounds overlap: counting adds one to start[cell], scattering stores P at
- * --start[cell]. Returns the number of cells. */
+/* Which cells of its bounds a triangle meets: the axes that can part a
+ * triangle from a box (Akenine-Moeller, "Fast 3D triangle-box overlap
+ * testing", 2001), less the box's own three, which the bounds have tried.
+ * The triangle's normal is tried for every triangle whose bounds span more
+ * than one cell; the nine edge axes (an edge crossed with a box axis) only
+ * for those that span GRID_SEP_CELLS cells or more, where they part most
+ * (smaller ones gain less from them than they cost the build). Each axis
+ * keeps the triangle's projection [lo, hi] and a cell's half extent rad
+ * along it; a cell whose centre's projection is more than rad outside
+ * [lo, hi] is parted from the triangle. The cells are taken twice the
+ * margin larger, and rad grows by 2^-30 of what the projections are made
+ * of, far more than their rounding, so no cell a triangle meets, nor one
+ * its float hit points can fall in, is taken for one it misses. */
+#define GRID_SEP_CELLS 8
+
+typedef struct Sep {
+    int    naxes;               /* 1: the normal; 10: and the edge axes */
+    double a[10][3], lo[10], hi[10], rad[10];
+} Sep;
+
+static void sep_axis(Sep *s, const double a[3], double lo, double hi, const double h[3],
+                     double tol)
+{
+    const int x = s->naxes++;
+    const double fa0 = fabs(a[0]), fa1 = fabs(a[1]), fa2 = fabs(a[2]);
+    s->a[x][0] = a[0];
+    s->a[x][1] = a[1];
+    s->a[x][2] = a[2];
+    s->lo[x] = lo < hi ? lo : hi;
+    s->hi[x] = lo < hi ? hi : lo;
+    s->rad[x] = fa0 * h[0] + fa1 * h[1] + fa2 * h[2] + (fa0 + fa1 + fa2) * tol;
+}
+
+/* V: the triangle; H: the cells' half sizes; MAXABS bounds every
+ * coordinate of the triangle and of the cells' centres */
+static void sep_init(Sep *s, const float *v, const double h[3], double maxabs, int edges)
+{
+    const double tol = 4 * maxabs * (1.0 / 1073741824.0);
+    double w[3][3], e[3][3], a[3], p;
+    int j, k;
+    for (j = 0; j < 3; j++)
+        for (k = 0; k < 3; k++) w[j][k] = v[3 * j + k];
+    for (j = 0; j < 3; j++)              /* edge j: from vertex j to the next */
+        for (k = 0; k < 3; k++) e[j][k] = w[j == 2 ? 0 : j + 1][k] - w[j][k];
+    s->naxes = 0;
+    a[0] = e[0][1] * e[1][2] - e[0][2] * e[1][1];
+    a[1] = e[0][2] * e[1][0] - e[0][0] * e[1][2];
+    a[2] = e[0][0] * e[1][1] - e[0][1] * e[1][0];
+    p = a[0] * w[0][0] + a[1] * w[0][1] + a[2] * w[0][2];
+    sep_axis(s, a, p, p, h, tol);
+    if (!edges) return;
+    for (j = 0; j < 3; j++) {
+        /* vertices j and j + 1 project to the same point; the third apart */
+        const double *u = w[j], *o = w[j == 0 ? 2 : j - 1];
+        for (k = 0; k < 3; k++) {        /* box axis k crossed with edge j */
+            const int k1 = k == 2 ? 0 : k + 1, k2 = k1 == 2 ? 0 : k1 + 1;
+            a[k] = 0;
+            a[k1] = -e[j][k2];
+            a[k2] = e[j][k1];
+            sep_axis(s, a, a[k1] * u[k1] + a[k2] * u[k2], a[k1] * o[k1] + a[k2] * o[k2], h, tol);
+        }
+    }
+}
+
+/* 1 when an axis parts the triangle from the cell centred at C */
+HOT int sep_miss(const Sep *s, const double c[3])
+{
+    int x;
+    for (x = 0; x < s->naxes; x++) {
+        const double p = s->a[x][0] * c[0] + s->a[x][1] * c[1] + s->a[x][2] * c[2];
+        if (s->lo[x] - p > s->rad[x] || p - s->hi[x] > s->rad[x]) return 1;
+    }
+    return 0;
+}
+
+/* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L it
+ * overlaps: counting adds one to start[cell], scattering stores P at
+ * --start[cell]. A sphere goes into every cell its bounds overlap, a
+ * triangle into those of them that Sep does not part it from. Returns the
+ * number of cells. */
 static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *start,
                       uint32_t *prims, int fill)
 {
-    double lo[3], hi[3];
-    int c0[3], c1[3], x, y, z;
+    double lo[3], hi[3], c[3];
+    const double m = margin_of(g);
+    int c0[3], c1[3], x, y, z, test;
+    uint64_t nc, placed = 0;
+    Sep s;
     prim_bounds(g, p, lo, hi);
-    if (!box_cells(L, lo, hi, margin_of(g), c0, c1)) return 0;
-    for (z = c0[2]; z <= c1[2]; z++)
-        for (y = c0[1]; y <= c1[1]; y++)
+    if (!box_cells(L, lo, hi, m, c0, c1)) return 0;
+    nc = (uint64_t)(c1[0] - c0[0] + 1) * (c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1);
+    test = p < g->ntri && nc > 1;
+    s.naxes = 0;
+    if (test) {
+        double h[3];
+        int k;
+        for (k = 0; k < 3; k++) h[k] = 0.5 * L->cell[k] + 2 * m;
+        sep_init(&s, g->tri_v + 9 * (size_t)p, h, g->maxabs + m, nc >= GRID_SEP_CELLS);
+    }
+    for (z = c0[2]; z <= c1[2]; z++) {
+        c[2] = L->lo[2] + (z + 0.5) * L->cell[2];
+        for (y = c0[1]; y <= c1[1]; y++) {
+            c[1] = L->lo[1] + (y + 0.5) * L->cell[1];
             for (x = c0[0]; x <= c1[0]; x++) {
-                size_t c = cell_at(L, x, y, z);
-                if (fill) prims[--start[c]] = p;
-                else start[c]++;
+                size_t cell = cell_at(L, x, y, z);
+                c[0] = L->lo[0] + (x + 0.5) * L->cell[0];
+                if (test && sep_miss(&s, c)) continue;
+                if (fill) prims[--start[cell]] = p;
+                else start[cell]++;
+                placed++;
             }
-    return (uint64_t)(c1[0] - c0[0] + 1) * (c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1);
+        }
+    }
+    return placed;
 }
 
 /* 1 when the primitives form surfaces rather than fill space (see the top of

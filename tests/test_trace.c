@@ -553,6 +553,123 @@ static int occupied_ok(const Grid *g)
     return 1;
 }
 
+/* The polygon P of N points (at most 12) cut to its part with coordinate
+ * K at most (SIDE 1) or at least (SIDE 0) B, in place (Sutherland and
+ * Hodgman, 1974). Returns the points left. */
+static int cut(double p[12][3], int n, int k, double b, int side)
+{
+    double q[12][3];
+    int i, m = 0, j;
+    for (i = 0; i < n; i++) {
+        const double *a = p[i], *c = p[(i + 1) % n];
+        int ina = side ? a[k] <= b : a[k] >= b, inc = side ? c[k] <= b : c[k] >= b;
+        if (ina && m < 12) {
+            for (j = 0; j < 3; j++) q[m][j] = a[j];
+            m++;
+        }
+        if (ina != inc && m < 12) {
+            double t = (b - a[k]) / (c[k] - a[k]);
+            for (j = 0; j < 3; j++) q[m][j] = a[j] + t * (c[j] - a[j]);
+            q[m][k] = b;
+            m++;
+        }
+    }
+    memcpy(p, q, sizeof q);
+    return m;
+}
+
+/* triangle V meets the box [lo - e, hi + e] */
+static int meets(const float *v, const double lo[3], const double hi[3], double e)
+{
+    double p[12][3];
+    int n = 3, i, k;
+    for (i = 0; i < 3; i++)
+        for (k = 0; k < 3; k++) p[i][k] = v[3 * i + k];
+    for (k = 0; k < 3 && n > 0; k++) {
+        n = cut(p, n, k, lo[k] - e, 0);
+        if (n > 0) n = cut(p, n, k, hi[k] + e, 1);
+    }
+    return n > 0;
+}
+
+/* primitive P is in cell C's list */
+static int in_cell(const Grid *g, size_t c, uint32_t p)
+{
+    uint32_t i;
+    for (i = g->cell_start[c]; i < g->cell_start[c + 1]; i++)
+        if (g->cell_prims[i] == p) return 1;
+    return 0;
+}
+
+/* Every triangle is in every cell it meets, on every level: the top level's
+ * cells for all triangles, a sub-grid's for those of its top cell. Cells are
+ * taken a little larger, by half the grid's margin (2^-19 of its largest
+ * coordinate). *REFS: the references of triangles; *MET: the pairs of a
+ * cell and a triangle that meets it. */
+static int cells_ok(const Grid *g, size_t *refs, size_t *met)
+{
+    const double e = g->maxabs / 524288.0;
+    const size_t ntop = (size_t)g->top.n[0] * g->top.n[1] * g->top.n[2];
+    size_t c, s;
+    uint32_t p;
+    int bad = 0;
+    *refs = *met = 0;
+    for (c = 0; c < g->ncells; c++)
+        for (p = g->cell_start[c]; p < g->cell_start[c + 1]; p++) *refs += g->cell_prims[p] < g->ntri;
+    for (s = 0; s <= g->nsub; s++) {
+        /* level s: the top (0), or sub-grid s - 1, whose top cell is tc */
+        const GridLevel *L = s == 0 ? &g->top : &g->sub[s - 1];
+        size_t tc = 0;
+        int x, y, z, k;
+        if (s > 0)
+            while (tc < ntop && g->cell_sub[tc] != (int32_t)(s - 1)) tc++;
+        for (z = 0; z < L->n[2]; z++)
+            for (y = 0; y < L->n[1]; y++)
+                for (x = 0; x < L->n[0]; x++) {
+                    const int i[3] = {x, y, z};
+                    const size_t cell = L->first + ((size_t)z * L->n[1] + y) * L->n[0] + x;
+                    double lo[3], hi[3];
+                    for (k = 0; k < 3; k++) {
+                        lo[k] = L->lo[k] + i[k] * L->cell[k];
+                        hi[k] = lo[k] + L->cell[k];
+                    }
+                    for (p = 0; p < g->ntri; p++) {
+                        if (s > 0 && !in_cell(g, tc, p)) continue;
+                        if (!meets(g->tri_v + 9 * (size_t)p, lo, hi, e)) continue;
+                        (*met)++;
+                        if (!in_cell(g, cell, p)) bad++;
+                    }
+                }
+    }
+    return bad == 0;
+}
+
+/* A large slanted triangle among small spheres goes into the cells it
+ * meets, not into all those of its bounds, which are all of them */
+static void test_cells(void)
+{
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g;
+    uint64_t st = 11;
+    size_t refs, met, c, big = 0;
+    int k;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nC 0 (0 0 100) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n"
+                "M 0 (0.1 0.1 0.1) (0.5 0.5 0.5) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "T (-10 -10 -10) (10 -10 10) (0 10 -3) 0\n");
+    for (k = 0; k < 2000; k++)
+        bprintf(&b, "S (%.9g %.9g %.9g) 0.1 0\n", range(&st, -10, 10), range(&st, -10, 10),
+                range(&st, -10, 10));
+    CHECK(load(&sc, b.s) == 0 && grid_build(&g, &sc, 0, 1) == 0);
+    free(b.s);
+    CHECK(g.id == NULL && g.nsub == 0 && g.ncells > 500);
+    for (c = 0; c < g.ncells; c++) big += in_cell(&g, c, 0);
+    CHECK(cells_ok(&g, &refs, &met) && refs == big);
+    CHECK(big > 0 && big < g.ncells / 3);
+    grid_free(&g);
+    scene_free(&sc);
+}
+
 /* N entries (see random_scene), NRAYS rays; THREADS for the build */
 static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int nrays, int threads)
 {
@@ -576,6 +693,11 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
     }
     CHECK(grid_build(&g, &sc, 0, threads) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
     CHECK(occupied_ok(&g));
+    if (n <= 1000) {
+        size_t refs, met;
+        CHECK(cells_ok(&g, &refs, &met));
+        CHECK(met > 0 && met <= refs);
+    }
     CHECK(g.ncells > 1);
     /* a cloud this big is numbered in an order of the grid's own */
     CHECK(n > 65536 ? g.id != NULL : g.id == NULL);
@@ -975,6 +1097,7 @@ int main(void)
     test_triangle();
     watertight_sphere();
     watertight_cube();
+    test_cells();
     test_grid_vs_brute();
     test_parallel_build();
     test_ties();
