@@ -740,27 +740,64 @@ HOT int sep_miss(const Sep *s, const double c[3])
     return 0;
 }
 
+/* What the count pass found for each cell it tried, a bit per cell, in
+ * the order it tried them; the scatter pass, which takes the primitives
+ * in the opposite order, reads it back from the end instead of trying the
+ * axes again. One per part of the build. */
+typedef struct Log {
+    uint64_t *w;
+    size_t    n, cap;           /* bits */
+    int       failed;           /* out of memory */
+} Log;
+
+static int log_room(Log *log, uint64_t more)
+{
+    size_t cap = log->cap ? log->cap : 4096;
+    uint64_t *w;
+    if (log->n + more <= log->cap) return 0;
+    while (cap < log->n + more) {
+        if (cap > SIZE_MAX / 4) return -1;
+        cap *= 2;
+    }
+    w = mem_realloc(log->w, cap / 8);
+    if (w == NULL) return -1;
+    log->w = w;
+    log->cap = cap;
+    return 0;
+}
+
 /* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L it
  * overlaps: counting adds one to start[cell], scattering stores P at
  * --start[cell]. A sphere goes into every cell its bounds overlap, a
- * triangle into those of them that Sep does not part it from. Returns the
- * number of cells. */
+ * triangle into those of them that Sep does not part it from: counting
+ * tries them and logs the answers, scattering reads them back. Returns the
+ * number of cells; 0 when the log cannot grow (LOG->failed set). */
 static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *start,
-                      uint32_t *prims, int fill)
+                      uint32_t *prims, int fill, Log *log)
 {
     double lo[3], hi[3], c[3];
     const double m = margin_of(g);
     int c0[3], c1[3], x, y, z, test;
     uint64_t nc, placed = 0;
+    size_t bit = 0;
     Sep s;
     prim_bounds(g, p, lo, hi);
     if (!box_cells(L, lo, hi, m, c0, c1)) return 0;
     nc = (uint64_t)(c1[0] - c0[0] + 1) * (c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1);
     test = p < g->ntri && nc > 1;
     s.naxes = 0;
-    if (test) {
+    if (test && fill) {
+        log->n -= (size_t)nc;
+        bit = log->n;
+    } else if (test) {
         double h[3];
         int k;
+        if (log_room(log, nc) != 0) {
+            log->failed = 1;
+            return 0;
+        }
+        bit = log->n;
+        log->n += (size_t)nc;
         for (k = 0; k < 3; k++) h[k] = 0.5 * L->cell[k] + 2 * m;
         sep_init(&s, g->tri_v + 9 * (size_t)p, h, g->maxabs + m, nc >= GRID_SEP_CELLS);
     }
@@ -770,8 +807,20 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
             c[1] = L->lo[1] + (y + 0.5) * L->cell[1];
             for (x = c0[0]; x <= c1[0]; x++) {
                 size_t cell = cell_at(L, x, y, z);
-                c[0] = L->lo[0] + (x + 0.5) * L->cell[0];
-                if (test && sep_miss(&s, c)) continue;
+                if (test) {
+                    uint64_t *w = &log->w[bit / 64], b = (uint64_t)1 << (bit % 64);
+                    bit++;
+                    if (fill) {
+                        if (!(*w & b)) continue;
+                    } else {
+                        c[0] = L->lo[0] + (x + 0.5) * L->cell[0];
+                        if (sep_miss(&s, c)) {
+                            *w &= ~b;
+                            continue;
+                        }
+                        *w |= b;
+                    }
+                }
                 if (fill) prims[--start[cell]] = p;
                 else start[cell]++;
                 placed++;
@@ -823,6 +872,7 @@ typedef struct Part {
     uint32_t *start;        /* top level: this part's counts, then cursors */
     double    lo[3], hi[3]; /* bounds of its primitives */
     uint64_t  refs;         /* references it counted */
+    Log       log;          /* the count's answers, for the scatter */
     uint64_t *key;          /* reorder: curve keys, then the sorted ones */
     double   *sph;          /* reorder: the spheres in the new order */
 } Part;
@@ -866,8 +916,8 @@ static void *part_count_top(void *arg)
     Part *pt = arg;
     uint32_t p;
     pt->refs = 0;
-    for (p = pt->p0; p < pt->p1 && pt->refs <= UINT32_MAX; p++)
-        pt->refs += place(pt->g, &pt->g->top, p, pt->start, NULL, 0);
+    for (p = pt->p0; p < pt->p1 && pt->refs <= UINT32_MAX && !pt->log.failed; p++)
+        pt->refs += place(pt->g, &pt->g->top, p, pt->start, NULL, 0, &pt->log);
     return NULL;
 }
 
@@ -877,7 +927,7 @@ static void *part_scatter_top(void *arg)
     Part *pt = arg;
     uint32_t p;
     for (p = pt->p1; p-- > pt->p0;)
-        place(pt->g, &pt->g->top, p, pt->start, pt->g->cell_prims, 1);
+        place(pt->g, &pt->g->top, p, pt->start, pt->g->cell_prims, 1, &pt->log);
     return NULL;
 }
 
@@ -935,11 +985,11 @@ static void *part_count_subs(void *arg)
     Grid *g = pt->g;
     size_t c, ntop = level_cells(&g->top);
     pt->refs = 0;
-    for (c = pt->c0; c < pt->c1 && pt->refs <= UINT32_MAX; c++) {
+    for (c = pt->c0; c < pt->c1 && pt->refs <= UINT32_MAX && !pt->log.failed; c++) {
         const uint32_t *p, *end;
         if (g->cell_sub[c] < 0) continue;
         for (top_refs(g, c, ntop, &p, &end); p < end; p++)
-            pt->refs += place(g, &g->sub[g->cell_sub[c]], *p, g->cell_start, NULL, 0);
+            pt->refs += place(g, &g->sub[g->cell_sub[c]], *p, g->cell_start, NULL, 0, &pt->log);
     }
     return NULL;
 }
@@ -949,11 +999,12 @@ static void *part_scatter_subs(void *arg)
     Part *pt = arg;
     Grid *g = pt->g;
     size_t c, ntop = level_cells(&g->top);
-    for (c = pt->c0; c < pt->c1; c++) {
+    /* backwards through the cells too, to read the log from its end */
+    for (c = pt->c1; c-- > pt->c0;) {
         const uint32_t *p, *q;
         if (g->cell_sub[c] < 0) continue;
         for (top_refs(g, c, ntop, &p, &q); q-- > p;)
-            place(g, &g->sub[g->cell_sub[c]], *q, g->cell_start, g->cell_prims, 1);
+            place(g, &g->sub[g->cell_sub[c]], *q, g->cell_start, g->cell_prims, 1, &pt->log);
     }
     return NULL;
 }
@@ -1004,7 +1055,10 @@ static int build_subgrids(Grid *g, Part *part, int nparts, uint32_t dense)
      * top cell's list backwards so that each cell stays ascending. */
     memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);
     par_run(part_count_subs, part, sizeof *part, nparts);
-    for (k = 0; k < nparts; k++) total_refs += part[k].refs;
+    for (k = 0; k < nparts; k++) {
+        if (part[k].log.failed) return -1;
+        total_refs += part[k].refs;
+    }
     if (total_refs > UINT32_MAX) return -1;
     for (i = ntop + 1; i < total_cells; i++) start[i] += start[i - 1];
     start[total_cells] = start[total_cells - 1];
@@ -1033,7 +1087,10 @@ static int build_top(Grid *g, Part *part, int nparts)
     }
     memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
     par_run(part_count_top, part, sizeof *part, nparts);
-    for (k = 0; k < nparts; k++) run += part[k].refs;
+    for (k = 0; k < nparts; k++) {
+        if (part[k].log.failed) goto out;
+        run += part[k].refs;
+    }
     if (run > UINT32_MAX) goto out;
     g->nrefs = (size_t)run;
     run = 0;
@@ -1281,6 +1338,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
          build_occupied(g, nparts) == 0;
 done:
+    for (k = 0; k < PAR_MAX; k++) mem_free(part[k].log.w);
     if (ok) return 0;
     grid_free(g);
     errno = ENOMEM;
