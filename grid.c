@@ -777,19 +777,28 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
 {
     double lo[3], hi[3], c[3];
     const double m = margin_of(g);
-    int c0[3], c1[3], x, y, z, test;
+    int c0[3], c1[3], x, y, z;
     uint64_t nc, placed = 0;
-    size_t bit = 0;
+    size_t bit;
     Sep s;
     prim_bounds(g, p, lo, hi);
     if (!box_cells(L, lo, hi, m, c0, c1)) return 0;
     nc = (uint64_t)(c1[0] - c0[0] + 1) * (c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1);
-    test = p < g->ntri && nc > 1;
+    if (p >= g->ntri || nc == 1) {      /* every cell of the bounds */
+        for (z = c0[2]; z <= c1[2]; z++)
+            for (y = c0[1]; y <= c1[1]; y++)
+                for (x = c0[0]; x <= c1[0]; x++) {
+                    size_t cell = cell_at(L, x, y, z);
+                    if (fill) prims[--start[cell]] = p;
+                    else start[cell]++;
+                }
+        return nc;
+    }
     s.naxes = 0;
-    if (test && fill) {
+    if (fill) {
         log->n -= (size_t)nc;
         bit = log->n;
-    } else if (test) {
+    } else {
         double h[3];
         int k;
         if (log_room(log, nc) != 0) {
@@ -807,19 +816,17 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
             c[1] = L->lo[1] + (y + 0.5) * L->cell[1];
             for (x = c0[0]; x <= c1[0]; x++) {
                 size_t cell = cell_at(L, x, y, z);
-                if (test) {
-                    uint64_t *w = &log->w[bit / 64], b = (uint64_t)1 << (bit % 64);
-                    bit++;
-                    if (fill) {
-                        if (!(*w & b)) continue;
-                    } else {
-                        c[0] = L->lo[0] + (x + 0.5) * L->cell[0];
-                        if (sep_miss(&s, c)) {
-                            *w &= ~b;
-                            continue;
-                        }
-                        *w |= b;
+                uint64_t *w = &log->w[bit / 64], b = (uint64_t)1 << (bit % 64);
+                bit++;
+                if (fill) {
+                    if (!(*w & b)) continue;
+                } else {
+                    c[0] = L->lo[0] + (x + 0.5) * L->cell[0];
+                    if (sep_miss(&s, c)) {
+                        *w &= ~b;
+                        continue;
                     }
+                    *w |= b;
                 }
                 if (fill) prims[--start[cell]] = p;
                 else start[cell]++;
