@@ -703,7 +703,7 @@ static void sep_axis(Sep *s, const double a[3], double lo, double hi, const doub
 static void sep_init(Sep *s, const float *v, const double h[3], double maxabs, int edges)
 {
     const double tol = 4 * maxabs * (1.0 / 1073741824.0);
-    double w[3][3], e[3][3], a[3], p;
+    double w[3][3], e[3][3], a[3], p[3];
     int j, k;
     for (j = 0; j < 3; j++)
         for (k = 0; k < 3; k++) w[j][k] = v[3 * j + k];
@@ -713,8 +713,13 @@ static void sep_init(Sep *s, const float *v, const double h[3], double maxabs, i
     a[0] = e[0][1] * e[1][2] - e[0][2] * e[1][1];
     a[1] = e[0][2] * e[1][0] - e[0][0] * e[1][2];
     a[2] = e[0][0] * e[1][1] - e[0][1] * e[1][0];
-    p = a[0] * w[0][0] + a[1] * w[0][1] + a[2] * w[0][2];
-    sep_axis(s, a, p, p, h, tol);
+    /* Rounded, the normal need not be square to the edges: where an edge
+     * spans binades (a sliver), the vertices project apart by far more
+     * than the tolerance. So the range is taken over all three. */
+    for (j = 0; j < 3; j++) p[j] = a[0] * w[j][0] + a[1] * w[j][1] + a[2] * w[j][2];
+    sep_axis(s, a, p[0] < p[1] ? p[0] : p[1], p[0] < p[1] ? p[1] : p[0], h, tol);
+    if (p[2] < s->lo[0]) s->lo[0] = p[2];
+    if (p[2] > s->hi[0]) s->hi[0] = p[2];
     if (!edges) return;
     for (j = 0; j < 3; j++) {
         /* vertices j and j + 1 project to the same point; the third apart */

@@ -603,12 +603,12 @@ static int in_cell(const Grid *g, size_t c, uint32_t p)
 
 /* Every triangle is in every cell it meets, on every level: the top level's
  * cells for all triangles, a sub-grid's for those of its top cell. Cells are
- * taken a little larger, by half the grid's margin (2^-19 of its largest
- * coordinate). *REFS: the references of triangles; *MET: the pairs of a
+ * taken larger by the grid's margin (2^-18 of its largest coordinate), as
+ * far as a walk needs them. *REFS: the references of triangles; *MET: the pairs of a
  * cell and a triangle that meets it. */
 static int cells_ok(const Grid *g, size_t *refs, size_t *met)
 {
-    const double e = g->maxabs / 524288.0;
+    const double e = g->maxabs / 262144.0;
     const size_t ntop = (size_t)g->top.n[0] * g->top.n[1] * g->top.n[2];
     size_t c, s;
     uint32_t p;
@@ -661,11 +661,25 @@ static void test_cells(void)
         bprintf(&b, "S (%.9g %.9g %.9g) 0.1 0\n", range(&st, -10, 10), range(&st, -10, 10),
                 range(&st, -10, 10));
     CHECK(load(&sc, b.s) == 0 && grid_build(&g, &sc, 0, 1) == 0);
-    free(b.s);
     CHECK(g.id == NULL && g.nsub == 0 && g.ncells > 500);
     for (c = 0; c < g.ncells; c++) big += in_cell(&g, c, 0);
     CHECK(cells_ok(&g, &refs, &met) && refs == big);
     CHECK(big > 0 && big < g.ncells / 3);
+    grid_free(&g);
+    scene_free(&sc);
+    /* A sliver whose edge from A to -A spans binades: the normal, rounded,
+     * is not square to its edges, and the three vertices project apart. */
+    b.n = 0;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nC 0 (0 0 100) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n"
+                "M 0 (0.1 0.1 0.1) (0.5 0.5 0.5) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "T (-0.150083736 -0.0264989715 -0.0567512363) (0.150083736 0.0264989715 "
+                "0.0567512363) (3.31990862e-18 5.67953748e-18 -7.66644692e-19) 0\n");
+    for (k = 0; k < 2000; k++)
+        bprintf(&b, "S (%.9g %.9g %.9g) 0.0001 0\n", range(&st, -0.2, 0.2), range(&st, -0.05, 0.05),
+                range(&st, -0.08, 0.08));
+    CHECK(load(&sc, b.s) == 0 && sc.ntri == 1 && grid_build(&g, &sc, 0, 1) == 0);
+    free(b.s);
+    CHECK(g.ncells > 500 && cells_ok(&g, &refs, &met) && met > 2);
     grid_free(&g);
     scene_free(&sc);
 }
