@@ -685,16 +685,20 @@ typedef struct Sep {
     double a[10][3], lo[10], hi[10], rad[10];
 } Sep;
 
-static void sep_axis(Sep *s, const double a[3], double lo, double hi, const double h[3],
-                     double tol)
+/* axis A, along which the vertices project to P0, P1, P2 */
+static void sep_axis(Sep *s, const double a[3], double p0, double p1, double p2,
+                     const double h[3], double tol)
 {
     const int x = s->naxes++;
     const double fa0 = fabs(a[0]), fa1 = fabs(a[1]), fa2 = fabs(a[2]);
+    double lo = p0 < p1 ? p0 : p1, hi = p0 < p1 ? p1 : p0;
+    if (p2 < lo) lo = p2;
+    if (p2 > hi) hi = p2;
     s->a[x][0] = a[0];
     s->a[x][1] = a[1];
     s->a[x][2] = a[2];
-    s->lo[x] = lo < hi ? lo : hi;
-    s->hi[x] = lo < hi ? hi : lo;
+    s->lo[x] = lo;
+    s->hi[x] = hi;
     s->rad[x] = fa0 * h[0] + fa1 * h[1] + fa2 * h[2] + (fa0 + fa1 + fa2) * tol;
 }
 
@@ -715,21 +719,21 @@ static void sep_init(Sep *s, const float *v, const double h[3], double maxabs, i
     a[2] = e[0][0] * e[1][1] - e[0][1] * e[1][0];
     /* Rounded, the normal need not be square to the edges: where an edge
      * spans binades (a sliver), the vertices project apart by far more
-     * than the tolerance. So the range is taken over all three. */
+     * than the tolerance. So each of the three is projected. */
     for (j = 0; j < 3; j++) p[j] = a[0] * w[j][0] + a[1] * w[j][1] + a[2] * w[j][2];
-    sep_axis(s, a, p[0] < p[1] ? p[0] : p[1], p[0] < p[1] ? p[1] : p[0], h, tol);
-    if (p[2] < s->lo[0]) s->lo[0] = p[2];
-    if (p[2] > s->hi[0]) s->hi[0] = p[2];
+    sep_axis(s, a, p[0], p[1], p[2], h, tol);
     if (!edges) return;
     for (j = 0; j < 3; j++) {
         /* vertices j and j + 1 project to the same point; the third apart */
         const double *u = w[j], *o = w[j == 0 ? 2 : j - 1];
         for (k = 0; k < 3; k++) {        /* box axis k crossed with edge j */
             const int k1 = k == 2 ? 0 : k + 1, k2 = k1 == 2 ? 0 : k1 + 1;
+            double pu;
             a[k] = 0;
             a[k1] = -e[j][k2];
             a[k2] = e[j][k1];
-            sep_axis(s, a, a[k1] * u[k1] + a[k2] * u[k2], a[k1] * o[k1] + a[k2] * o[k2], h, tol);
+            pu = a[k1] * u[k1] + a[k2] * u[k2];
+            sep_axis(s, a, pu, pu, a[k1] * o[k1] + a[k2] * o[k2], h, tol);
         }
     }
 }
@@ -771,6 +775,13 @@ static int log_room(Log *log, uint64_t more)
     return 0;
 }
 
+/* one reference to P in CELL: counted (FILL 0) or stored (FILL 1) */
+HOT void add_ref(uint32_t *start, uint32_t *prims, size_t cell, uint32_t p, int fill)
+{
+    if (fill) prims[--start[cell]] = p;
+    else start[cell]++;
+}
+
 /* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L it
  * overlaps: counting adds one to start[cell], scattering stores P at
  * --start[cell]. A sphere goes into every cell its bounds overlap, a
@@ -792,14 +803,10 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
     if (p >= g->ntri || nc == 1) {      /* every cell of the bounds */
         for (z = c0[2]; z <= c1[2]; z++)
             for (y = c0[1]; y <= c1[1]; y++)
-                for (x = c0[0]; x <= c1[0]; x++) {
-                    size_t cell = cell_at(L, x, y, z);
-                    if (fill) prims[--start[cell]] = p;
-                    else start[cell]++;
-                }
+                for (x = c0[0]; x <= c1[0]; x++) add_ref(start, prims, cell_at(L, x, y, z), p, fill);
         return nc;
     }
-    s.naxes = 0;
+    s.naxes = 0;                        /* (not read when scattering) */
     if (fill) {
         log->n -= (size_t)nc;
         bit = log->n;
@@ -833,8 +840,7 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
                     }
                     *w |= b;
                 }
-                if (fill) prims[--start[cell]] = p;
-                else start[cell]++;
+                add_ref(start, prims, cell, p, fill);
                 placed++;
             }
         }

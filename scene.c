@@ -1715,7 +1715,8 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
 {
     Lexer lx;
     struct stat st;
-    int rc, fd, ok;
+    Text text;
+    int rc = -1, fd, ok;
     memset(sc, 0, sizeof *sc);
     lex_init(&lx, path, diag, quiet);
     fd = open(path, O_RDONLY);
@@ -1724,29 +1725,21 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
         errno = EISDIR;
         ok = 0;
     }
-    if (!ok) {
-        error_at(&lx, 0, "cannot read: %s", strerror(errno));
-        if (fd >= 0) close(fd);
-        return -1;
-    }
     /* A regular file (which the checks can read again) in pieces, unless
      * it is big enough for the parts on the threads; anything else whole. */
-    if (!S_ISREG(st.st_mode) ||
-        (threads >= 2 && (uintmax_t)st.st_size >= PARSE_SPLIT_MIN)) {
-        Text text;
-        if (read_whole_file(fd, &st, &text) != 0) {
-            error_at(&lx, 0, "cannot read: %s", strerror(errno));
-            close(fd);
-            return -1;
-        }
-        rc = parse_buffer(sc, &lx, text.buf, text.len, threads);
-        text_free(&text);
-    } else {
+    if (ok && S_ISREG(st.st_mode) && (threads < 2 || (uintmax_t)st.st_size < PARSE_SPLIT_MIN)) {
         Source src;
         source_init(&src, fd, NULL, 0, NULL, 0);
         rc = parse_pieces(sc, &lx, &src, SCENE_PIECE);
+    } else if (ok) {
+        ok = read_whole_file(fd, &st, &text) == 0;
+        if (ok) {
+            rc = parse_buffer(sc, &lx, text.buf, text.len, threads);
+            text_free(&text);
+        }
     }
-    close(fd);
+    if (!ok) error_at(&lx, 0, "cannot read: %s", strerror(errno));
+    if (fd >= 0) close(fd);
     return rc;
 }
 
