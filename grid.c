@@ -57,14 +57,24 @@
 /* float hit points and distances are off by a few ulps of the coordinates
  * involved: cells are widened, and walks reach, this share of them */
 #define GRID_ULPS       (1.0 / 262144.0)        /* 2^-18 */
+/* A ray whose origin is more than GRID_FAR times the largest coordinate of
+ * the primitives' bounds away (a distant camera) is tested from where it
+ * meets the grid's box instead: from there, the float test's rounding of
+ * the coordinates (three roundings of 2^-24 of (16 + 1) times that
+ * coordinate) stays within the cells' doubled margin, which it would not
+ * from a far origin; the hit distances stay in the query's terms. */
+#define GRID_FAR        16.0
+#define GRID_SHIFT_ULPS (1.0 / 1125899906842624.0)  /* 2^-50 */
 
 /* The per-primitive and per-cell steps of the walks must be inlined into
  * them; gcc's heuristics leave some as calls, which cost a third of a
  * triangle test. */
 #if defined(__GNUC__)
 #define HOT static inline __attribute__((always_inline))
+#define COLD static __attribute__((noinline))
 #else
 #define HOT static inline
+#define COLD static
 #endif
 
 void ray_init(Ray *r, Vec3 o, Vec3 d)
@@ -224,6 +234,7 @@ HOT int precedes(const Grid *g, uint32_t a, uint32_t b)
 typedef struct Query {
     uint32_t mailbox[MAILBOX];  /* a primitive tested once need not be again */
     double tmin, tmax;
+    double shift;           /* the tests' ray starts this far along the query's */
     double slack;           /* how far float hit distances may be off */
     int    wide;            /* double-precision triangle tests */
     int    found;
@@ -251,11 +262,14 @@ HOT int test_prim(const Grid *g, const Ray *r, uint32_t p, const Query *q, int a
             if (!tri_test_f(r, v, &t)) return 0;
             t0 = t;
         }
+        t0 += q->shift;
         if (!in_query(q, t0, any)) return 0;
         *tout = t0;
         return 1;
     }
     if (!sph_roots(r, g->sph + 4 * (size_t)(p - g->ntri), &t0, &t1)) return 0;
+    t0 += q->shift;
+    t1 += q->shift;
     if (in_query(q, t0, any)) *tout = t0;
     else if (in_query(q, t1, any)) *tout = t1;
     else return 0;
@@ -333,8 +347,9 @@ HOT int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q, 
     for (k = 0; k < n; k++) {
         if (zmask >> k & 1) {
             if (take(g, r, id[k], q, any)) return 1;
-        } else if ((hits >> k & 1) && in_query(q, t[k], any) && keep(g, id[k], t[k], q, any)) {
-            return 1;
+        } else if (hits >> k & 1) {
+            const double tk = t[k] + q->shift;
+            if (in_query(q, tk, any) && keep(g, id[k], tk, q, any)) return 1;
         }
     }
     return 0;
@@ -481,7 +496,7 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
                 return 1;
             }
         }
-        if (!any && q->found && q->best.t < texit - q->slack) return 1;
+        if (!any && q->found && q->best.t - q->shift < texit - q->slack) return 1;
         if (texit > t1) return 0;
         t0 = texit;
         if (axis == 0) {
@@ -516,12 +531,12 @@ static int walk_sub_any(const Grid *g, const GridLevel *L, const Ray *r, double 
     return walk_level(g, L, r, ta, tb, q, 0, 1);
 }
 
-/* Answer query Q (range set; ANY: an any-hit query), trying primitive
- * HINT first (any value; one that is not a primitive is skipped). */
-HOT int query(const Grid *g, const Ray *r, uint32_t hint, Query *q, int any)
+/* Answer query Q from ray R, whose origin's largest |coordinate| is M,
+ * with the tests' distances Q's shift short of the query's. */
+HOT int query_from(const Grid *g, const Ray *r, double m, uint32_t hint, Query *q, int any)
 {
     uint32_t p;
-    double m = v3_maxabs(r->o), ta, tb;
+    double ta, tb;
     q->wide = g->float_unsafe || m > GRID_FLOAT_MAX;
     q->found = 0;
     if (hint < g->nprim && take(g, r, hint, q, any)) return 1;
@@ -534,12 +549,40 @@ HOT int query(const Grid *g, const Ray *r, uint32_t hint, Query *q, int any)
     memset(q->mailbox, 0xff, sizeof q->mailbox);
     if (hint < g->nprim) q->mailbox[hint % MAILBOX] = hint;
     /* Float hit distances are off by a few ulps of the coordinates
-     * involved: walks reach this far beyond their range. */
-    q->slack = (m + g->maxabs) * GRID_ULPS;
-    ta = q->tmin - q->slack;
-    tb = q->tmax + q->slack;
+     * involved, and a moved origin's by a few of the shift: walks reach
+     * this far beyond their range. */
+    q->slack = (m + g->maxabs) * GRID_ULPS + q->shift * GRID_SHIFT_ULPS;
+    ta = q->tmin - q->shift - q->slack;
+    tb = q->tmax - q->shift + q->slack;
     return (clip(g->top.lo, g->top.hi, r, &ta, &tb) && walk_level(g, &g->top, r, ta, tb, q, 1, any)) ||
            q->found;
+}
+
+/* A far origin (GRID_FAR): the tests and the walk start where ray R meets
+ * the grid's box, which holds every primitive: *MOVED from there, and the
+ * distance to it Q's shift. 0 when R misses the box. */
+COLD int move_origin(const Grid *g, const Ray *r, Ray *moved, Query *q)
+{
+    double s = 0, e = INFINITY;
+    if (!clip(g->top.lo, g->top.hi, r, &s, &e)) return 0;
+    ray_init(moved, v3_madd(r->o, r->d, s), r->d);
+    q->shift = s;
+    return 1;
+}
+
+/* Answer query Q (range set; ANY: an any-hit query), trying primitive
+ * HINT first (any value; one that is not a primitive is skipped). */
+HOT int query(const Grid *g, const Ray *r, uint32_t hint, Query *q, int any)
+{
+    Ray moved;
+    double m = v3_maxabs(r->o);
+    q->shift = 0;
+    if (m > GRID_FAR * g->maxabs) {
+        if (!move_origin(g, r, &moved, q)) return 0;
+        r = &moved;
+        m = v3_maxabs(r->o);
+    }
+    return query_from(g, r, m, hint, q, any);
 }
 
 int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)

@@ -685,14 +685,17 @@ static void test_cells(void)
 }
 
 /* N entries (see random_scene), NRAYS rays; THREADS for the build */
-static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int nrays, int threads)
+/* FAR: 0, or the rays start FAR times the scene's size away (a distant
+ * camera) and aim at it */
+static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int nrays, int threads,
+                              double far)
 {
     Buf b = {NULL, 0, 0};
     Scene sc;
     Grid g, bf;
     uint64_t st = seed;
     uint32_t *twin = malloc(2 * (size_t)n * sizeof *twin), nprim, hint;
-    int k, nbad = 0, nany = 0, nlater = 0, nhit = 0, shown = 0;
+    int k, nbad = 0, nany = 0, nlater = 0, nhit = 0, shown = 0, naimed = 0, nlost = 0;
     if (twin == NULL) {
         CHECK(!"memory for the twins");
         return;
@@ -721,13 +724,15 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
         double tmin = 0, tmax = INFINITY;
         Hit hg, hb;
         Ray r;
-        int fg, fb, ag, ab, ah, mode = k % 8;
-        if (k % 2) o = v3(range(&st, -12, 12), range(&st, -12, 12), range(&st, -12, 12));
+        int fg, fb, ag, ab, ah, mode = k % 8, aimed = 0;
+        if (far > 0) o = v3_scale(rand_dir(&st), far * 15);
+        else if (k % 2) o = v3(range(&st, -12, 12), range(&st, -12, 12), range(&st, -12, 12));
         else do {
             o = v3(range(&st, -40, 40), range(&st, -40, 40), range(&st, -40, 40));
         } while (v3_maxabs(o) < 16);
         o = v3_scale(o, scale);
-        if (mode < 4) {                  /* at a point of a primitive */
+        if (mode < 4 || (far > 0 && mode < 7)) {   /* at a point of a primitive */
+            aimed = 1;
             d = v3_sub(point_on(&sc, (uint32_t)(xorshift(&st) % nprim), &st), o);
             if (v3_maxabs(d) == 0) d = v3(1, 0, 0);
             d = v3_norm(d);
@@ -740,7 +745,7 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
                                   a == 2 ? (d.z < 0 ? -1 : 1) : 0);
             else d = v3_norm(v3(a == 0 ? 0 : d.x, a == 1 ? 0 : d.y, a == 2 ? 0 : d.z));
         }
-        if (xorshift(&st) % 2) tmin = range(&st, 0, 20) * scale;
+        if (xorshift(&st) % 2) tmin = (far > 0 ? v3_len(o) : 0) + range(&st, far > 0 ? -20 : 0, 20) * scale;
         if (xorshift(&st) % 2) tmax = tmin + range(&st, 0, 40) * scale;
         ray_init(&r, o, d);
         hg.t = hb.t = -1;
@@ -762,6 +767,10 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
                         hb.t, o.x, o.y, o.z, d.x, d.y, d.z, tmin, tmax);
         }
         if (ag != ab || ab != fb) nany++;
+        if (aimed && tmin == 0 && tmax == INFINITY) {
+            naimed++;
+            nlost += !fb;
+        }
         if (fb) {
             double th = hb.t;
             nhit++;
@@ -782,6 +791,8 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
     CHECK(nany == 0);
     CHECK(nlater == 0);
     CHECK(nhit > nrays / 4);
+    /* a ray aimed at a point of a primitive, its range open, hits */
+    CHECK(naimed > nrays / 20 && nlost == 0);
     grid_free(&g);
     grid_free(&bf);
     scene_free(&sc);
@@ -790,15 +801,20 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
 
 static void test_grid_vs_brute(void)
 {
-    grid_vs_brute_one(1, 0, 1, 400, 4000, 1);
-    grid_vs_brute_one(1, 0, 2, 400, 4000, 1);
-    grid_vs_brute_one(0.001, 0, 3, 400, 4000, 1);
-    grid_vs_brute_one(1, 1, 4, 400, 4000, 1);    /* flat: one cell thick */
-    grid_vs_brute_one(1e13, 0, 5, 400, 4000, 1); /* beyond the float range */
-    grid_vs_brute_one(1e-14, 0, 6, 400, 4000, 1);    /* below it */
+    grid_vs_brute_one(1, 0, 1, 400, 4000, 1, 0);
+    grid_vs_brute_one(1, 0, 2, 400, 4000, 1, 0);
+    grid_vs_brute_one(0.001, 0, 3, 400, 4000, 1, 0);
+    grid_vs_brute_one(1, 1, 4, 400, 4000, 1, 0);    /* flat: one cell thick */
+    grid_vs_brute_one(1e13, 0, 5, 400, 4000, 1, 0); /* beyond the float range */
+    grid_vs_brute_one(1e-14, 0, 6, 400, 4000, 1, 0);    /* below it */
     /* a cloud of 70000: its own order, built on 1 and 3 threads */
-    grid_vs_brute_one(1, 0, 7, 70000, 300, 1);
-    grid_vs_brute_one(1, 0, 8, 70000, 300, 3);
+    grid_vs_brute_one(1, 0, 7, 70000, 300, 1, 0);
+    grid_vs_brute_one(1, 0, 8, 70000, 300, 3, 0);
+    /* distant cameras: 10, 1e4 and 1e6 times the scene's size away */
+    grid_vs_brute_one(1, 0, 9, 3000, 3000, 1, 10);
+    grid_vs_brute_one(1, 0, 10, 3000, 3000, 1, 1e4);
+    grid_vs_brute_one(1, 0, 11, 3000, 3000, 1, 1e6);
+    grid_vs_brute_one(1e6, 0, 12, 3000, 3000, 1, 1e6);    /* and beyond the float range */
 }
 
 /* ------------------------------------------------------------------ */
