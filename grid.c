@@ -57,9 +57,9 @@
 /* float hit points and distances are off by a few ulps of the coordinates
  * involved: cells are widened, and walks reach, this share of them */
 #define GRID_ULPS       (1.0 / 262144.0)        /* 2^-18 */
-/* A ray whose origin is more than GRID_FAR times the largest coordinate of
- * the primitives' bounds away (a distant camera) is tested from where it
- * meets the grid's box instead: from there, the float test's rounding of
+/* A ray whose origin has a coordinate more than GRID_FAR times the largest
+ * |coordinate| of the primitives' bounds (a distant camera) is tested from
+ * where its line enters the grid's box instead: from there, the float test's rounding of
  * the coordinates (three roundings of 2^-24 of (16 + 1) times that
  * coordinate) stays within the cells' doubled margin, which it would not
  * from a far origin; the hit distances stay in the query's terms. */
@@ -551,19 +551,21 @@ HOT int query_from(const Grid *g, const Ray *r, double m, uint32_t hint, Query *
     /* Float hit distances are off by a few ulps of the coordinates
      * involved, and a moved origin's by a few of the shift: walks reach
      * this far beyond their range. */
-    q->slack = (m + g->maxabs) * GRID_ULPS + q->shift * GRID_SHIFT_ULPS;
+    q->slack = (m + g->maxabs) * GRID_ULPS + fabs(q->shift) * GRID_SHIFT_ULPS;
     ta = q->tmin - q->shift - q->slack;
     tb = q->tmax - q->shift + q->slack;
     return (clip(g->top.lo, g->top.hi, r, &ta, &tb) && walk_level(g, &g->top, r, ta, tb, q, 1, any)) ||
            q->found;
 }
 
-/* A far origin (GRID_FAR): the tests and the walk start where ray R meets
- * the grid's box, which holds every primitive: *MOVED from there, and the
- * distance to it Q's shift. 0 when R misses the box. */
+/* A far origin (GRID_FAR): the tests and the walk start where the line of
+ * ray R enters the grid's box, which holds every primitive: *MOVED from
+ * there, and Q's shift the distance to it (whatever the query's range, so
+ * that a re-cast from a hit meets the same distances). 0 when R's line
+ * misses the box. */
 COLD int move_origin(const Grid *g, const Ray *r, Ray *moved, Query *q)
 {
-    double s = 0, e = INFINITY;
+    double s = -INFINITY, e = INFINITY;
     if (!clip(g->top.lo, g->top.hi, r, &s, &e)) return 0;
     ray_init(moved, v3_madd(r->o, r->d, s), r->d);
     q->shift = s;
