@@ -851,7 +851,6 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
                 for (x = c0[0]; x <= c1[0]; x++) add_ref(start, prims, cell_at(L, x, y, z), p, fill);
         return nc;
     }
-    s.naxes = 0;                        /* (not read when scattering) */
     if (fill) {
         log->n -= (size_t)nc;
         bit = log->n;
@@ -872,7 +871,6 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
         for (y = c0[1]; y <= c1[1]; y++) {
             c[1] = L->lo[1] + (y + 0.5) * L->cell[1];
             for (x = c0[0]; x <= c1[0]; x++) {
-                size_t cell = cell_at(L, x, y, z);
                 uint64_t *w = &log->w[bit / 64], b = (uint64_t)1 << (bit % 64);
                 bit++;
                 if (fill) {
@@ -885,7 +883,7 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
                     }
                     *w |= b;
                 }
-                add_ref(start, prims, cell, p, fill);
+                add_ref(start, prims, cell_at(L, x, y, z), p, fill);
                 placed++;
             }
         }
