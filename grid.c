@@ -609,7 +609,10 @@ int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_
     Query q;
     q.tmin = tmin;
     q.tmax = tmax;
-    if (!query(g, r, *hint, &q, 1)) return 0;
+    if (!query(g, r, *hint, &q, 1)) {
+        *hint = UINT32_MAX;
+        return 0;
+    }
     *hint = q.best.prim;
     return 1;
 }

@@ -80,8 +80,10 @@ int  grid_any(const Grid *g, const Ray *r, double tmin, double tmax);
 
 /* The same answer, trying first the primitive *HINT (any value; one that
  * is not a primitive is skipped), which is set to the blocker found, in the
- * grid's numbering: shadow rays to one light from nearby points tend to
- * meet the same blocker. */
+ * grid's numbering, or to UINT32_MAX when there is none: shadow rays to one
+ * light from nearby points tend to meet the same blocker, and an unblocked
+ * ray's neighbour tends to be unblocked too, when trying the old blocker
+ * would be a test lost. */
 int  grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_t *hint);
 
 /* The single-precision triangle test alone (for the unit tests): 1 and *t

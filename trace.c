@@ -30,7 +30,7 @@ typedef struct Tracer {
     const Scene *sc;
     const Grid  *g;
     uint64_t     rays;
-    uint32_t     hint[TRACE_HINTS];   /* last blocker of light j, in slot j % TRACE_HINTS */
+    uint32_t     hint[TRACE_HINTS];   /* blocker of light j's last shadow ray, or none; slot j % TRACE_HINTS */
 } Tracer;
 
 /* A hit ready for shading. */

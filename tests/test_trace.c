@@ -754,11 +754,12 @@ static void grid_vs_brute_one(double scale, int flat, uint64_t seed, int n, int 
         fb = grid_nearest(&bf, &r, tmin, tmax, &hb);
         ag = grid_any(&g, &r, tmin, tmax);
         ab = grid_any(&bf, &r, tmin, tmax);
-        /* a hint, kept from the last blocker or drawn (not always a primitive), never
-         * changes the answer; after a block it names a primitive */
+        /* a hint, kept from the last query or drawn (not always a primitive), never
+         * changes the answer; after a block it names a primitive, after none it
+         * names none */
         if (xorshift(&st) % 4 == 0) hint = (uint32_t)(xorshift(&st) % (nprim + 2));
         ah = grid_any_hint(&g, &r, tmin, tmax, &hint);
-        if (ah != ab || (ah && hint >= nprim)) nany++;
+        if (ah != ab || (ah && hint >= nprim) || (!ah && hint != UINT32_MAX)) nany++;
         if (fg != fb || (fb && (hg.prim != hb.prim || hg.t != hb.t))) {
             nbad++;
             if (shown++ < 5)
