@@ -708,6 +708,36 @@ static void choose_resolution(GridLevel *L, double target, int maxaxis)
     }
 }
 
+/* A surface grid's top level in a flat box - a floor or a terrain under
+ * the scene, a room lower than it is wide - gets GRID_THIN_FACTOR times the
+ * layers of the cubic choice on each axis with fewer cells than the widest
+ * (at most as many): a floor's triangles fill every cell of the bottom
+ * layer, and a ray that comes down to it or leaves it for a light pays in
+ * each of that layer's cells it crosses, fewer in a thinner layer. An axis
+ * whose cells are already less than half as deep as the widest (too thin
+ * for a cubic cell) keeps its own. Measured on the bench scenes (render
+ * instructions at 480x270, one thread), three times the vertical layers:
+ * teapot_stadium -14.7 %, lights64 -11.5 %, icosphere -8.7 %, mirrors
+ * -3.0 %, glass_room -2.7 %, terrain -0.8 %, multicam +3.3 %; twice: -8.7,
+ * -8.8, -9.6, -3.8, -4.5, -1.3 and +0.8 %. */
+#define GRID_THIN_FACTOR 3
+static void thin_axes(GridLevel *L, int maxaxis)
+{
+    double widest = 0;
+    int nmax = 0, a;
+    for (a = 0; a < 3; a++) {
+        if (L->n[a] > nmax) nmax = L->n[a];
+        if (L->cell[a] > widest) widest = L->cell[a];
+    }
+    if (nmax > maxaxis) nmax = maxaxis;
+    for (a = 0; a < 3; a++) {
+        if (L->n[a] >= nmax || !(2 * L->cell[a] >= widest)) continue;
+        L->n[a] = GRID_THIN_FACTOR * L->n[a] < nmax ? GRID_THIN_FACTOR * L->n[a] : nmax;
+        L->cell[a] = (L->hi[a] - L->lo[a]) / L->n[a];
+        L->inv_cell[a] = 1.0 / L->cell[a];
+    }
+}
+
 static size_t level_cells(const GridLevel *L)
 {
     return (size_t)L->n[0] * (size_t)L->n[1] * (size_t)L->n[2];
@@ -1394,6 +1424,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
         if (!surface && g->nprim >= GRID_SORT_MIN && reorder(g, part, nparts) != 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
+        if (surface) thin_axes(&g->top, GRID_MAX_AXIS);
     }
     g->ncells = level_cells(&g->top);
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);

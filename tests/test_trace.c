@@ -820,6 +820,69 @@ static void test_grid_vs_brute(void)
     grid_vs_brute_one(1e6, 0, 12, 3000, 3000, 1, 1e6);    /* and beyond the float range */
 }
 
+/* the grid and brute force answer the ray from O along D over (0, TMAX)
+ * alike, nearest and any hit; 1 if so (and *HITS counts a hit) */
+static int same_answers(const Grid *g, const Grid *bf, Vec3 o, Vec3 d, double tmax, int *hits)
+{
+    Ray r;
+    Hit hg, hb;
+    int fg, fb;
+    ray_init(&r, o, d);
+    fg = grid_nearest(g, &r, 0, tmax, &hg);
+    fb = grid_nearest(bf, &r, 0, tmax, &hb);
+    *hits += fb;
+    if (fg != fb || (fb && (hg.prim != hb.prim || hg.t != hb.t))) return 0;
+    return grid_any(g, &r, 0, tmax) == fb && grid_any(bf, &r, 0, tmax) == fb;
+}
+
+/* A floor of 3,200 triangles under a meshed sphere and a cube, in a box
+ * seven times wider than it is high: the top level of its surface grid
+ * has thinner layers than cubic cells would give (thin_axes), and the
+ * grid still answers as brute force does, for rays down to the floor and
+ * the objects and for rays from the floor up to lights. */
+static void flat_box(void)
+{
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 777;
+    int i, j, nbad = 0, hits = 0, lit = 0;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "C 0 (0 5 9) (0 -5 -9) (0 1 0) -1 1 -1 1 1 0 100\n");
+    for (i = 0; i < 40; i++)
+        for (j = 0; j < 40; j++) {
+            double x0 = -10 + 0.5 * i, z0 = -10 + 0.5 * j, x1 = x0 + 0.5, z1 = z0 + 0.5;
+            bprintf(&b, "T (%g 0 %g) (%g 0 %g) (%g 0 %g) 0\nT (%g 0 %g) (%g 0 %g) (%g 0 %g) 0\n",
+                    x0, z0, x0, z1, x1, z1, x0, z0, x1, z1, x1, z0);
+        }
+    sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
+    cube_mesh(&b, 0.5, 2.5, 4);
+    CHECK(load(&sc, b.s) == 0 && sc.ntri == 3200 + 512 + 6 * 16 * 2);
+    free(b.s);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
+    /* 20 x 3 x 20 units: cubic cells would give the vertical a third of
+     * the others' depth in cells; it has several layers, each thinner */
+    CHECK(g.top.n[1] > 1 && 2 * g.top.cell[1] < g.top.cell[0] && 2 * g.top.cell[1] < g.top.cell[2]);
+    for (i = 0; i < 20000; i++) {
+        /* from above to a random point of a random primitive */
+        Vec3 o = v3(range(&st, -12, 12), range(&st, 0.5, 8), range(&st, -12, 12));
+        Vec3 p = point_on(&sc, (uint32_t)(xorshift(&st) % sc.ntri), &st);
+        Vec3 f = v3(range(&st, -10, 10), 1e-4, range(&st, -10, 10));
+        Vec3 light = v3(range(&st, -10, 10), range(&st, 3, 6), range(&st, -10, 10));
+        Vec3 sv = v3_sub(light, f);
+        nbad += !same_answers(&g, &bf, o, v3_norm(v3_sub(p, o)), INFINITY, &hits);
+        /* a shadow ray from just above the floor to a light */
+        j = hits;
+        nbad += !same_answers(&g, &bf, f, v3_norm(sv), v3_len(sv), &hits);
+        lit += hits == j;
+    }
+    CHECK(nbad == 0);
+    CHECK(hits > 20000 && lit > 2000 && lit < 19000);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
 /* ------------------------------------------------------------------ */
 /* the build on several threads                                        */
 
@@ -1132,6 +1195,7 @@ int main(void)
     watertight_cube();
     test_cells();
     test_grid_vs_brute();
+    flat_box();
     test_parallel_build();
     test_ties();
     test_shading();
