@@ -709,18 +709,21 @@ static void choose_resolution(GridLevel *L, double target, int maxaxis)
 }
 
 /* A surface grid's top level in a flat box - a floor or a terrain under
- * the scene, a room lower than it is wide - gets GRID_THIN_FACTOR times the
- * layers of the cubic choice on each axis with fewer cells than the widest
- * (at most as many): a floor's triangles fill every cell of the bottom
+ * the scene, a stadium lower than it is wide - gets GRID_THIN_FACTOR times
+ * the layers of the cubic choice on each axis with at most 1/GRID_THIN_FACTOR
+ * of the widest's cells: a floor's triangles fill every cell of the bottom
  * layer, and a ray that comes down to it or leaves it for a light pays in
  * each of that layer's cells it crosses, fewer in a thinner layer. An axis
  * whose cells are already less than half as deep as the widest (too thin
  * for a cubic cell) keeps its own. Measured on the bench scenes (render
  * instructions at 480x270, one thread), three times the vertical layers:
- * teapot_stadium -14.7 %, lights64 -11.5 %, icosphere -8.7 %, mirrors
- * -3.0 %, glass_room -2.7 %, terrain -0.8 %, multicam +3.3 %; twice: -8.7,
- * -8.8, -9.6, -3.8, -4.5, -1.3 and +0.8 %. */
+ * teapot_stadium -14.7 %, lights64 -11.5 %, icosphere -8.7 %, terrain
+ * -0.8 %, multicam +3.3 %; twice: -8.7, -8.8, -9.6, -1.3 and +0.8 %. The
+ * rooms of glass_room and mirrors, 2.5 and 3 times wider than high, kept
+ * their cubic cells: with the vertical's 9 and 8 layers tripled (to their
+ * widest's 23), their renders took 2 % more and 2.5 % less time. */
 #define GRID_THIN_FACTOR 3
+
 static void thin_axes(GridLevel *L, int maxaxis)
 {
     double widest = 0;
@@ -729,10 +732,11 @@ static void thin_axes(GridLevel *L, int maxaxis)
         if (L->n[a] > nmax) nmax = L->n[a];
         if (L->cell[a] > widest) widest = L->cell[a];
     }
-    if (nmax > maxaxis) nmax = maxaxis;
     for (a = 0; a < 3; a++) {
-        if (L->n[a] >= nmax || !(2 * L->cell[a] >= widest)) continue;
-        L->n[a] = GRID_THIN_FACTOR * L->n[a] < nmax ? GRID_THIN_FACTOR * L->n[a] : nmax;
+        if (GRID_THIN_FACTOR * L->n[a] > nmax || GRID_THIN_FACTOR * L->n[a] > maxaxis ||
+            !(2 * L->cell[a] >= widest))
+            continue;
+        L->n[a] *= GRID_THIN_FACTOR;
         L->cell[a] = (L->hi[a] - L->lo[a]) / L->n[a];
         L->inv_cell[a] = 1.0 / L->cell[a];
     }
