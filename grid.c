@@ -713,28 +713,44 @@ static void choose_resolution(GridLevel *L, double target, int maxaxis)
  * the layers of the cubic choice on each axis with at most 1/GRID_THIN_FACTOR
  * of the widest's cells: a floor's triangles fill every cell of the bottom
  * layer, and a ray that comes down to it or leaves it for a light pays in
- * each of that layer's cells it crosses, fewer in a thinner layer. An axis
- * whose cells are already less than half as deep as the widest (too thin
- * for a cubic cell) keeps its own. Measured on the bench scenes (render
- * instructions at 480x270, one thread), three times the vertical layers:
- * teapot_stadium -14.7 %, lights64 -11.5 %, icosphere -8.7 %, terrain
- * -0.8 %, multicam +3.3 %; twice: -8.7, -8.8, -9.6, -1.3 and +0.8 %. The
- * rooms of glass_room and mirrors, 2.5 and 3 times wider than high, kept
- * their cubic cells: with the vertical's 9 and 8 layers tripled (to their
- * widest's 23), their renders took 2 % more and 2.5 % less time. */
+ * each of that layer's cells it crosses, fewer in a thinner layer. But a
+ * primitive meets about 1 + e layers where e is its depth in layers, and
+ * where the primitives are deep (a city's walls) the thinner layers only
+ * put them in more cells: an axis is kept where the mean of 1 + e over a
+ * sample would grow by more than GRID_THIN_GROWTH. So is an axis whose
+ * cells are already less than half as deep as the widest (too thin for a
+ * cubic cell). Measured on the bench scenes (render instructions at
+ * 480x270, one thread), three times the vertical layers: teapot_stadium
+ * -14.7 %, lights64 -11.5 %, icosphere -8.7 %, terrain -0.8 %, multicam
+ * +3.3 % (its render time +2 to +9 % in three bench runs; its 1 + e grows
+ * by 44 %, lights64's by 24 %, the others' by 2 to 13 %); twice: -8.7,
+ * -8.8, -9.6, -1.3 and +0.8 %. The rooms of glass_room and mirrors, 2.5 and
+ * 3 times wider than high, keep their cubic cells: with the vertical's 9
+ * and 8 layers tripled (to their widest's 23), their renders took 2 % more
+ * and 2.5 % less time. */
 #define GRID_THIN_FACTOR 3
+#define GRID_THIN_GROWTH 1.3
 
-static void thin_axes(GridLevel *L, int maxaxis)
+static void thin_axes(const Grid *g, GridLevel *L, int maxaxis)
 {
-    double widest = 0;
+    const uint32_t stride = g->nprim > GRID_SAMPLE ? g->nprim / GRID_SAMPLE : 1;
+    double widest = 0, depth[3] = {0, 0, 0};
+    uint32_t p, m = 0;
     int nmax = 0, a;
     for (a = 0; a < 3; a++) {
         if (L->n[a] > nmax) nmax = L->n[a];
         if (L->cell[a] > widest) widest = L->cell[a];
     }
+    for (p = 0; p < g->nprim; p += stride) {
+        double lo[3], hi[3];
+        prim_bounds(g, p, lo, hi);
+        for (a = 0; a < 3; a++) depth[a] += (hi[a] - lo[a]) * L->inv_cell[a];
+        m++;
+    }
     for (a = 0; a < 3; a++) {
+        const double e = m ? depth[a] / m : 0;
         if (GRID_THIN_FACTOR * L->n[a] > nmax || GRID_THIN_FACTOR * L->n[a] > maxaxis ||
-            !(2 * L->cell[a] >= widest))
+            !(2 * L->cell[a] >= widest) || !(1 + GRID_THIN_FACTOR * e <= GRID_THIN_GROWTH * (1 + e)))
             continue;
         L->n[a] *= GRID_THIN_FACTOR;
         L->cell[a] = (L->hi[a] - L->lo[a]) / L->n[a];
@@ -1428,7 +1444,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
         if (!surface && g->nprim >= GRID_SORT_MIN && reorder(g, part, nparts) != 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
-        if (surface) thin_axes(&g->top, GRID_MAX_AXIS);
+        if (surface) thin_axes(g, &g->top, GRID_MAX_AXIS);
     }
     g->ncells = level_cells(&g->top);
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);

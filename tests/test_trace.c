@@ -835,6 +835,18 @@ static int same_answers(const Grid *g, const Grid *bf, Vec3 o, Vec3 d, double tm
     return grid_any(g, &r, 0, tmax) == fb && grid_any(bf, &r, 0, tmax) == fb;
 }
 
+/* a floor of 40 x 40 squares, 2 triangles each, over [-10, 10]^2 at y = 0 */
+static void floor_tiles(Buf *b)
+{
+    int i, j;
+    for (i = 0; i < 40; i++)
+        for (j = 0; j < 40; j++) {
+            double x0 = -10 + 0.5 * i, z0 = -10 + 0.5 * j, x1 = x0 + 0.5, z1 = z0 + 0.5;
+            bprintf(b, "T (%g 0 %g) (%g 0 %g) (%g 0 %g) 0\nT (%g 0 %g) (%g 0 %g) (%g 0 %g) 0\n",
+                    x0, z0, x0, z1, x1, z1, x0, z0, x1, z1, x1, z0);
+        }
+}
+
 /* A floor of 3,200 triangles under a meshed sphere and a cube, in a box
  * seven times wider than it is high: the top level of its surface grid
  * has thinner layers than cubic cells would give (thin_axes), and the
@@ -849,12 +861,7 @@ static void flat_box(void)
     int i, j, nbad = 0, hits = 0, lit = 0;
     bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
                 "C 0 (0 5 9) (0 -5 -9) (0 1 0) -1 1 -1 1 1 0 100\n");
-    for (i = 0; i < 40; i++)
-        for (j = 0; j < 40; j++) {
-            double x0 = -10 + 0.5 * i, z0 = -10 + 0.5 * j, x1 = x0 + 0.5, z1 = z0 + 0.5;
-            bprintf(&b, "T (%g 0 %g) (%g 0 %g) (%g 0 %g) 0\nT (%g 0 %g) (%g 0 %g) (%g 0 %g) 0\n",
-                    x0, z0, x0, z1, x1, z1, x0, z0, x1, z1, x1, z0);
-        }
+    floor_tiles(&b);
     sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
     cube_mesh(&b, 0.5, 2.5, 4);
     CHECK(load(&sc, b.s) == 0 && sc.ntri == 3200 + 512 + 6 * 16 * 2);
@@ -880,6 +887,25 @@ static void flat_box(void)
     CHECK(hits > 20000 && lit > 2000 && lit < 19000);
     grid_free(&g);
     grid_free(&bf);
+    scene_free(&sc);
+    /* the same floor under 300 wall triangles as high as the box: thinner layers
+     * would put every wall in more of them, and the cells stay as cubic as
+     * they were */
+    b.s = NULL;
+    b.n = b.cap = 0;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "C 0 (0 5 9) (0 -5 -9) (0 1 0) -1 1 -1 1 1 0 100\n");
+    floor_tiles(&b);
+    for (i = 0; i < 150; i++) {
+        double x = range(&st, -9, 9), z = range(&st, -9, 9), w = range(&st, 0.05, 0.2);
+        bprintf(&b, "T (%g 0 %g) (%g 0 %g) (%g 3 %g) 0\nT (%g 0 %g) (%g 3 %g) (%g 3 %g) 0\n",
+                x, z, x + w, z, x + w, z, x, z, x + w, z, x, z);
+    }
+    CHECK(load(&sc, b.s) == 0 && sc.ntri == 3500);
+    free(b.s);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0);
+    CHECK(!(2 * g.top.cell[1] < g.top.cell[0]));
+    grid_free(&g);
     scene_free(&sc);
 }
 
