@@ -723,7 +723,7 @@ static void choose_resolution(GridLevel *L, double target, int maxaxis)
  * 480x270, one thread), three times the vertical layers: teapot_stadium
  * -14.7 %, lights64 -11.5 %, icosphere -8.7 %, terrain -0.8 %, multicam
  * +3.3 % (its render time +2 to +9 % in three bench runs; its 1 + e grows
- * by 44 %, lights64's by 24 %, the others' by 2 to 13 %); twice: -8.7,
+ * by 44 %, lights64's by 24 %, the others' by 2 to 12 %); twice: -8.7,
  * -8.8, -9.6, -1.3 and +0.8 %. The rooms of glass_room and mirrors, 2.5 and
  * 3 times wider than high, keep their cubic cells: with the vertical's 9
  * and 8 layers tripled (to their widest's 23), their renders took 2 % more
