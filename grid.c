@@ -665,6 +665,13 @@ static int box_cells(const GridLevel *L, const double lo[3], const double hi[3],
     return 1;
 }
 
+/* axis A of L cut into its n[a] cells */
+static void set_cells(GridLevel *L, int a)
+{
+    L->cell[a] = (L->hi[a] - L->lo[a]) / L->n[a];
+    L->inv_cell[a] = L->cell[a] > 0 ? 1.0 / L->cell[a] : 0;
+}
+
 /* Cells per axis for about TARGET cells in all, as cubic as the box allows,
  * at most MAXAXIS per axis; an axis too thin for a cell gets one and the
  * others share its part. */
@@ -703,9 +710,14 @@ static void choose_resolution(GridLevel *L, double target, int maxaxis)
     }
     for (a = 0; a < 3; a++) {
         if (L->n[a] < 1) L->n[a] = 1;
-        L->cell[a] = ext[a] / L->n[a];
-        L->inv_cell[a] = L->cell[a] > 0 ? 1.0 / L->cell[a] : 0;
+        set_cells(L, a);
     }
+}
+
+/* every how many primitives one is sampled, for about GRID_SAMPLE */
+static uint32_t sample_stride(const Grid *g)
+{
+    return g->nprim > GRID_SAMPLE ? g->nprim / GRID_SAMPLE : 1;
 }
 
 /* A surface grid's top level in a flat box - a floor or a terrain under
@@ -731,9 +743,11 @@ static void choose_resolution(GridLevel *L, double target, int maxaxis)
 #define GRID_THIN_FACTOR 3
 #define GRID_THIN_GROWTH 1.3
 
-static void thin_axes(const Grid *g, GridLevel *L, int maxaxis)
+/* (n[a] never exceeds the widest's count, which choose_resolution keeps
+ * within its bound, so tripling stays within it too) */
+static void thin_axes(const Grid *g, GridLevel *L)
 {
-    const uint32_t stride = g->nprim > GRID_SAMPLE ? g->nprim / GRID_SAMPLE : 1;
+    const uint32_t stride = sample_stride(g);
     double widest = 0, depth[3] = {0, 0, 0};
     uint32_t p, m = 0;
     int nmax = 0, a;
@@ -748,13 +762,12 @@ static void thin_axes(const Grid *g, GridLevel *L, int maxaxis)
         m++;
     }
     for (a = 0; a < 3; a++) {
-        const double e = m ? depth[a] / m : 0;
-        if (GRID_THIN_FACTOR * L->n[a] > nmax || GRID_THIN_FACTOR * L->n[a] > maxaxis ||
-            !(2 * L->cell[a] >= widest) || !(1 + GRID_THIN_FACTOR * e <= GRID_THIN_GROWTH * (1 + e)))
+        const double e = depth[a] / m;
+        if (GRID_THIN_FACTOR * L->n[a] > nmax || !(2 * L->cell[a] >= widest) ||
+            !(1 + GRID_THIN_FACTOR * e <= GRID_THIN_GROWTH * (1 + e)))
             continue;
         L->n[a] *= GRID_THIN_FACTOR;
-        L->cell[a] = (L->hi[a] - L->lo[a]) / L->n[a];
-        L->inv_cell[a] = 1.0 / L->cell[a];
+        set_cells(L, a);
     }
 }
 
@@ -950,7 +963,7 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
 static int looks_like_surfaces(const Grid *g)
 {
     GridLevel L = g->top;
-    uint32_t stride = g->nprim > GRID_SAMPLE ? g->nprim / GRID_SAMPLE : 1, p, m = 0;
+    uint32_t stride = sample_stride(g), p, m = 0;
     size_t c, n, touched = 0;
     unsigned char *hit;
     for (p = 0; p < g->nprim; p += stride) m++;
@@ -1444,7 +1457,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
         if (!surface && g->nprim >= GRID_SORT_MIN && reorder(g, part, nparts) != 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
-        if (surface) thin_axes(g, &g->top, GRID_MAX_AXIS);
+        if (surface) thin_axes(g, &g->top);
     }
     g->ncells = level_cells(&g->top);
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);

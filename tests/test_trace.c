@@ -835,10 +835,14 @@ static int same_answers(const Grid *g, const Grid *bf, Vec3 o, Vec3 d, double tm
     return grid_any(g, &r, 0, tmax) == fb && grid_any(bf, &r, 0, tmax) == fb;
 }
 
-/* a floor of 40 x 40 squares, 2 triangles each, over [-10, 10]^2 at y = 0 */
-static void floor_tiles(Buf *b)
+/* B holds a scene of one camera and a floor of 40 x 40 squares, 2
+ * triangles each, over [-10, 10]^2 at y = 0 */
+static void floor_scene(Buf *b)
 {
     int i, j;
+    b->n = 0;
+    bprintf(b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+               "C 0 (0 5 9) (0 -5 -9) (0 1 0) -1 1 -1 1 1 0 100\n");
     for (i = 0; i < 40; i++)
         for (j = 0; j < 40; j++) {
             double x0 = -10 + 0.5 * i, z0 = -10 + 0.5 * j, x1 = x0 + 0.5, z1 = z0 + 0.5;
@@ -858,14 +862,11 @@ static void flat_box(void)
     Scene sc;
     Grid g, bf;
     uint64_t st = 777;
-    int i, j, nbad = 0, hits = 0, lit = 0;
-    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
-                "C 0 (0 5 9) (0 -5 -9) (0 1 0) -1 1 -1 1 1 0 100\n");
-    floor_tiles(&b);
+    int i, nbad = 0, hits = 0, lit = 0;
+    floor_scene(&b);
     sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
     cube_mesh(&b, 0.5, 2.5, 4);
     CHECK(load(&sc, b.s) == 0 && sc.ntri == 3200 + 512 + 6 * 16 * 2);
-    free(b.s);
     CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
     /* 20 x 3 x 20 units: cubic cells would give the vertical a third of
      * the others' depth in cells; it has several layers, each thinner */
@@ -877,11 +878,12 @@ static void flat_box(void)
         Vec3 f = v3(range(&st, -10, 10), 1e-4, range(&st, -10, 10));
         Vec3 light = v3(range(&st, -10, 10), range(&st, 3, 6), range(&st, -10, 10));
         Vec3 sv = v3_sub(light, f);
+        int before;
         nbad += !same_answers(&g, &bf, o, v3_norm(v3_sub(p, o)), INFINITY, &hits);
         /* a shadow ray from just above the floor to a light */
-        j = hits;
+        before = hits;
         nbad += !same_answers(&g, &bf, f, v3_norm(sv), v3_len(sv), &hits);
-        lit += hits == j;
+        lit += hits == before;
     }
     CHECK(nbad == 0);
     CHECK(hits > 20000 && lit > 2000 && lit < 19000);
@@ -891,11 +893,7 @@ static void flat_box(void)
     /* the same floor under 300 wall triangles as high as the box: thinner layers
      * would put every wall in more of them, and the cells stay as cubic as
      * they were */
-    b.s = NULL;
-    b.n = b.cap = 0;
-    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
-                "C 0 (0 5 9) (0 -5 -9) (0 1 0) -1 1 -1 1 1 0 100\n");
-    floor_tiles(&b);
+    floor_scene(&b);
     for (i = 0; i < 150; i++) {
         double x = range(&st, -9, 9), z = range(&st, -9, 9), w = range(&st, 0.05, 0.2);
         bprintf(&b, "T (%g 0 %g) (%g 0 %g) (%g 3 %g) 0\nT (%g 0 %g) (%g 3 %g) (%g 3 %g) 0\n",
