@@ -411,7 +411,7 @@ HOT size_t cell_at(const GridLevel *L, int x, int y, int z)
 typedef struct Axis {
     double tnext, tdelta;       /* t of the next wall; t between walls */
     long   stride;              /* cell index change per step */
-    int    i, step, out;        /* cell, direction, the index past the end */
+    int    i, left;             /* cell; steps until the walk leaves L */
 } Axis;
 
 /* Axis K of the walk through L from t0 (inside L's box). */
@@ -421,10 +421,9 @@ HOT void axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
     const int neg = r->neg[k];
     double x = (o + t0 * d - L->lo[k]) * L->inv_cell[k];
     a->i = x <= 0 ? 0 : x >= L->n[k] ? L->n[k] - 1 : (int)x;
-    a->step = neg ? -1 : 1;
-    a->out = neg ? -1 : L->n[k];
-    a->stride = a->step * scale;
-    a->tdelta = L->cell[k] * (neg ? -r->inv[k] : r->inv[k]);
+    a->left = neg ? a->i + 1 : L->n[k] - a->i;
+    a->stride = neg ? -scale : scale;
+    a->tdelta = L->cell[k] * fabs(r->inv[k]);
     /* d == 0: no wall is ever crossed (0 * inf would be NaN) */
     a->tnext = d == 0 ? INFINITY : (L->lo[k] + (a->i + !neg) * L->cell[k] - o) * r->inv[k];
 }
@@ -500,18 +499,15 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
         if (texit > t1) return 0;
         t0 = texit;
         if (axis == 0) {
-            x.i += x.step;
-            if (x.i == x.out) return 0;
+            if (--x.left == 0) return 0;
             cell += (size_t)x.stride;
             tx += x.tdelta;
         } else if (axis == 1) {
-            y.i += y.step;
-            if (y.i == y.out) return 0;
+            if (--y.left == 0) return 0;
             cell += (size_t)y.stride;
             ty += y.tdelta;
         } else {
-            z.i += z.step;
-            if (z.i == z.out) return 0;
+            if (--z.left == 0) return 0;
             cell += (size_t)z.stride;
             tz += z.tdelta;
         }
