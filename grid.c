@@ -474,13 +474,8 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
     ty = y.tnext;
     tz = z.tnext;
     for (;;) {
-        double texit;
-        int axis;
-        if (tx < ty) {
-            if (tx < tz) { texit = tx; axis = 0; } else { texit = tz; axis = 2; }
-        } else {
-            if (ty < tz) { texit = ty; axis = 1; } else { texit = tz; axis = 2; }
-        }
+        /* the nearest wall; the same choice again below picks the axis */
+        const double texit = tx < ty ? (tx < tz ? tx : tz) : (ty < tz ? ty : tz);
         if (g->occupied[cell >> 6] >> (cell & 63) & 1) {
             int32_t s;
             if (subs && (s = g->cell_sub[cell]) >= 0) {
@@ -498,11 +493,11 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
         if (!any && q->found && q->best.t - q->shift < texit - q->slack) return 1;
         if (texit > t1) return 0;
         t0 = texit;
-        if (axis == 0) {
+        if (tx < ty && tx < tz) {
             if (--x.left == 0) return 0;
             cell += (size_t)x.stride;
             tx += x.tdelta;
-        } else if (axis == 1) {
+        } else if (!(tx < ty) && ty < tz) {
             if (--y.left == 0) return 0;
             cell += (size_t)y.stride;
             ty += y.tdelta;
