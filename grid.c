@@ -77,31 +77,36 @@
 #define COLD static
 #endif
 
+/* d's sign bit, as the walks take it: -0 counts as negative */
+HOT int negative(double d)
+{
+    return d < 0 || (d == 0 && signbit(d));
+}
+
 void ray_init(Ray *r, Vec3 o, Vec3 d)
 {
-    double dd[3], ad[3];
-    float df[3];
+    const double dd[3] = {d.x, d.y, d.z}, ax = fabs(d.x), ay = fabs(d.y), az = fabs(d.z);
+    const float df[3] = {(float)d.x, (float)d.y, (float)d.z};
     int kx, ky, kz, k;
-    dd[0] = d.x; dd[1] = d.y; dd[2] = d.z;
     r->o = o;
     r->d = d;
-    for (k = 0; k < 3; k++) {
-        ad[k] = fabs(dd[k]);
-        r->inv[k] = 1.0 / dd[k];
-        df[k] = (float)dd[k];
-    }
+    r->inv[0] = 1.0 / d.x;
+    r->inv[1] = 1.0 / d.y;
+    r->inv[2] = 1.0 / d.z;
     r->of[0] = (float)o.x;
     r->of[1] = (float)o.y;
     r->of[2] = (float)o.z;
-    kz = ad[1] > ad[0] ? 1 : 0;
-    if (ad[2] > ad[kz]) kz = 2;
+    kz = ay > ax ? 1 : 0;
+    if (az > (kz ? ay : ax)) kz = 2;
     kx = kz == 2 ? 0 : kz + 1;
     ky = kx == 2 ? 0 : kx + 1;
     if (dd[kz] < 0) {                 /* keep the winding's sign */
         k = kx; kx = ky; ky = k;
     }
     r->kx = kx; r->ky = ky; r->kz = kz;
-    for (k = 0; k < 3; k++) r->neg[k] = dd[k] < 0 || (dd[k] == 0 && signbit(dd[k]));
+    r->neg[0] = negative(d.x);
+    r->neg[1] = negative(d.y);
+    r->neg[2] = negative(d.z);
     r->sz = 1.0f / df[kz];
     r->sx = df[kx] * r->sz;
     r->sy = df[ky] * r->sz;
