@@ -461,7 +461,9 @@ static int walk_sub_any(const Grid *g, const GridLevel *L, const Ray *r, double 
  * walked in turn. Returns 1
  * when the query is answered: an any hit, or a nearest hit that precedes
  * the far wall of its cell by the slack, so no later cell can hold a nearer
- * one. */
+ * one. A nearest hit further on ends the range there (by the slack), so
+ * the empty cells up to it need no test of their own; a walk that ends so
+ * returns 0, and its caller weighs the hit at its own cell's wall. */
 /* (inlined, with ANY fixed: the top level into each query, a sub-grid's
  * walk into walk_sub_nearest and walk_sub_any; as one call taking both as
  * arguments, shadow-ray-bound scenes ran 5% slower) */
@@ -494,8 +496,12 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
             } else if (visit(g, r, cell, q, any)) {
                 return 1;
             }
+            if (!any && q->found) {
+                if (q->best.t - q->shift < texit - q->slack) return 1;
+                /* the hit lies further on: the walk need not pass it */
+                if (q->best.t - q->shift + q->slack < t1) t1 = q->best.t - q->shift + q->slack;
+            }
         }
-        if (!any && q->found && q->best.t - q->shift < texit - q->slack) return 1;
         if (texit > t1) return 0;
         t0 = texit;
         if (tx < ty && tx < tz) {
