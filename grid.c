@@ -416,21 +416,23 @@ HOT size_t cell_at(const GridLevel *L, int x, int y, int z)
 typedef struct Axis {
     double tnext, tdelta;       /* t of the next wall; t between walls */
     long   stride;              /* cell index change per step */
-    int    i, left;             /* cell; steps until the walk leaves L */
+    int    left;                /* steps until the walk leaves L */
 } Axis;
 
-/* Axis K of the walk through L from t0 (inside L's box). */
-HOT void axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
-                              double t0, long scale, Axis *a)
+/* Axis K of the walk through L from t0 (inside L's box); returns the
+ * index of the cell it starts in. */
+HOT int axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
+                   double t0, long scale, Axis *a)
 {
     const int neg = r->neg[k];
-    double x = (o + t0 * d - L->lo[k]) * L->inv_cell[k];
-    a->i = x <= 0 ? 0 : x >= L->n[k] ? L->n[k] - 1 : (int)x;
-    a->left = neg ? a->i + 1 : L->n[k] - a->i;
+    const double x = (o + t0 * d - L->lo[k]) * L->inv_cell[k];
+    const int i = x <= 0 ? 0 : x >= L->n[k] ? L->n[k] - 1 : (int)x;
+    a->left = neg ? i + 1 : L->n[k] - i;
     a->stride = neg ? -scale : scale;
     a->tdelta = L->cell[k] * fabs(r->inv[k]);
     /* d == 0: no wall is ever crossed (0 * inf would be NaN) */
-    a->tnext = d == 0 ? INFINITY : (L->lo[k] + (a->i + !neg) * L->cell[k] - o) * r->inv[k];
+    a->tnext = d == 0 ? INFINITY : (L->lo[k] + (i + !neg) * L->cell[k] - o) * r->inv[k];
+    return i;
 }
 
 /* [*ta, *tb] clipped to the box [lo, hi]; 0 if nothing is left. On an axis
@@ -472,11 +474,10 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
 {
     double t0 = ta, t1 = tb, tx, ty, tz;
     Axis x, y, z;
-    size_t cell;
-    axis_start(L, r, 0, r->o.x, r->d.x, t0, 1, &x);
-    axis_start(L, r, 1, r->o.y, r->d.y, t0, L->n[0], &y);
-    axis_start(L, r, 2, r->o.z, r->d.z, t0, (long)L->n[0] * L->n[1], &z);
-    cell = cell_at(L, x.i, y.i, z.i);
+    const int ix = axis_start(L, r, 0, r->o.x, r->d.x, t0, 1, &x);
+    const int iy = axis_start(L, r, 1, r->o.y, r->d.y, t0, L->n[0], &y);
+    const int iz = axis_start(L, r, 2, r->o.z, r->d.z, t0, (long)L->n[0] * L->n[1], &z);
+    size_t cell = cell_at(L, ix, iy, iz);
     tx = x.tnext;
     ty = y.tnext;
     tz = z.tnext;
@@ -497,9 +498,10 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
                 return 1;
             }
             if (!any && q->found) {
-                if (q->best.t - q->shift < texit - q->slack) return 1;
+                const double tbest = q->best.t - q->shift;      /* in the walk's terms */
+                if (tbest < texit - q->slack) return 1;
                 /* the hit lies further on: the walk need not pass it */
-                if (q->best.t - q->shift + q->slack < t1) t1 = q->best.t - q->shift + q->slack;
+                if (tbest + q->slack < t1) t1 = tbest + q->slack;
             }
         }
         if (texit > t1) return 0;
