@@ -622,6 +622,307 @@ int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_
 }
 
 /* ------------------------------------------------------------------ */
+/* shadow rays in bundles                                              */
+
+/* Rays from nearby points to one light cross the same top cells, so a
+ * bundle of them crosses the top level once: slab by slab along the axis
+ * they all move along, through the cells that the bounds of their lines
+ * cover there. Each ray is still tested on its own, against every
+ * primitive of those cells and by its own walk in each sub-grid it
+ * meets, so its answer is grid_any's: any hit in its range is one. */
+#define GRID_BUNDLE_CELLS 2.0       /* widest bundle walked as one, in top cells */
+#define BUNDLE_MAILBOX    64
+
+typedef struct Bundle {
+    const Ray *r;
+    Query     *q;
+    double     ta[GRID_BUNDLE_MAX], tb[GRID_BUNDLE_MAX];    /* ranges, in the grid's box */
+    double     alo[GRID_BUNDLE_MAX], ahi[GRID_BUNDLE_MAX];  /* what they span along axis a */
+    int        live[GRID_BUNDLE_MAX], nlive;                /* rays not yet blocked */
+    unsigned char *blocked;
+    uint32_t  *hint;
+    int        a, u, v, up;         /* the slabs' axis, the other two, and the way along a */
+    double     x[3];                /* the apex the lines are measured from */
+    double     klo[3], khi[3];      /* bounds of d[k] / d[a] (k = u, v) */
+    double     clo[3], chi[3];      /* bounds of where the lines cross a = x[a] */
+    double     e;                   /* rounding allowance, in length */
+    uint32_t   mailbox[BUNDLE_MAILBOX];
+} Bundle;
+
+/* coordinate K of P */
+HOT double coord(Vec3 p, int k)
+{
+    return k == 0 ? p.x : k == 1 ? p.y : p.z;
+}
+
+/* ray B->live[j] is blocked by its query's primitive */
+HOT void bundle_block(Bundle *b, int j)
+{
+    const int i = b->live[j];
+    b->blocked[i] = 1;
+    *b->hint = b->q[i].best.prim;
+    b->live[j] = b->live[--b->nlive];
+}
+
+/* the cell of L holding coordinate X on axis K, clamped to L */
+HOT int cell_of(const GridLevel *L, int k, double x)
+{
+    const double c = (x - L->lo[k]) * L->inv_cell[k];
+    return c <= 0 ? 0 : c >= L->n[k] ? L->n[k] - 1 : (int)c;
+}
+
+/* Primitives P[0 .. n-1] for the any query Q of ray R, triangles four at
+ * a time as visit takes them; 1 when one blocks it. */
+HOT int list_any(const Grid *g, const Ray *r, const uint32_t *p, int n, Query *q)
+{
+    int k = 0;
+#if GRID_SIMD
+    uint32_t batch[4];
+    int nb = 0;
+    for (; k < n; k++) {
+        if (p[k] < g->ntri) {
+            batch[nb++] = p[k];
+            if (nb == 4) {
+                if (take4_any(g, r, batch, 4, q)) return 1;
+                nb = 0;
+            }
+        } else if (take(g, r, p[k], q, 1)) {
+            return 1;
+        }
+    }
+    if (nb == 1) return take(g, r, batch[0], q, 1);
+    if (nb > 1) return take4_any(g, r, batch, nb, q);
+#else
+    for (; k < n; k++)
+        if (take(g, r, p[k], q, 1)) return 1;
+#endif
+    return 0;
+}
+
+/* [lo, hi]: the bounds of the bundle's lines on axis K (u or v) where
+ * a is in [s0, s1] */
+HOT void bundle_span(const Bundle *b, int k, double s0, double s1, double *lo, double *hi)
+{
+    const double a0 = s0 - b->x[b->a], a1 = s1 - b->x[b->a];
+    const double p0 = a0 * b->klo[k], p1 = a0 * b->khi[k], p2 = a1 * b->klo[k], p3 = a1 * b->khi[k];
+    const double m01 = p0 < p1 ? p0 : p1, m23 = p2 < p3 ? p2 : p3;
+    const double x01 = p0 < p1 ? p1 : p0, x23 = p2 < p3 ? p3 : p2;
+    const double mn = m01 < m23 ? m01 : m23, mx = x01 < x23 ? x23 : x01;
+    *lo = b->x[k] + b->clo[k] + mn - b->e;
+    *hi = b->x[k] + b->chi[k] + mx + b->e;
+}
+
+/* whether the bundle's lines where a is in [s0, s1] span at most
+ * GRID_BUNDLE_CELLS cells of L across */
+HOT int bundle_narrow(const Bundle *b, const GridLevel *L, double s0, double s1)
+{
+    double lo, hi;
+    bundle_span(b, b->u, s0, s1, &lo, &hi);
+    if (hi - lo > GRID_BUNDLE_CELLS * L->cell[b->u]) return 0;
+    bundle_span(b, b->v, s0, s1, &lo, &hi);
+    return hi - lo <= GRID_BUNDLE_CELLS * L->cell[b->v];
+}
+
+/* The primitives of cell C, for every live ray. */
+HOT void bundle_list(const Grid *g, Bundle *b, size_t c)
+{
+    const uint32_t *p = g->cell_prims + g->cell_start[c];
+    const uint32_t *end = g->cell_prims + g->cell_start[c + 1];
+    uint32_t list[BUNDLE_MAILBOX];
+    int j;
+    while (p < end && b->nlive > 0) {
+        int n = 0;
+        /* a primitive tested for the whole bundle need not be again */
+        for (; p < end && n < BUNDLE_MAILBOX; p++) {
+            if (b->mailbox[*p % BUNDLE_MAILBOX] == *p) continue;
+            b->mailbox[*p % BUNDLE_MAILBOX] = *p;
+            list[n++] = *p;
+        }
+        if (n == 0) break;
+        /* every live ray, whatever its span: the primitive may reach
+         * cells where a ray skipped here would meet it */
+        for (j = b->nlive - 1; j >= 0; j--)
+            if (list_any(g, &b->r[b->live[j]], list, n, &b->q[b->live[j]])) bundle_block(b, j);
+    }
+}
+
+/* Sub-grid S, of a top cell spanning [s0, s1] on axis a, for every live
+ * ray there, each on its own. S's box lies in its cell: clipped to it, a
+ * ray's range is what its own walk would give S. */
+static void bundle_sub_rays(const Grid *g, Bundle *b, const GridLevel *S, double s0, double s1)
+{
+    int j;
+    for (j = b->nlive - 1; j >= 0; j--) {
+        const int i = b->live[j];
+        const Ray *r = &b->r[i];
+        double t0 = b->ta[i] - b->q[i].slack, t1 = b->tb[i] + b->q[i].slack;
+        if (b->ahi[i] < s0 || b->alo[i] > s1 || !clip(S->lo, S->hi, r, &t0, &t1)) continue;
+        if (walk_level(g, S, r, t0, t1, &b->q[i], 0, 1)) bundle_block(b, j);
+    }
+}
+
+/* Level L where a is in [alo, ahi], slab by slab from the rays' origins
+ * towards the apex; on the top level (SUBS) a sub-grid the bundle is
+ * narrow in is walked the same way, and one it is wide in ray by ray. */
+static void bundle_level(const Grid *g, Bundle *b, const GridLevel *L, double alo, double ahi,
+                         int subs)
+{
+    const int a = b->a, u = b->u, v = b->v, up = b->up;
+    int i0, i1, ia, idx[3];
+    if (alo < L->lo[a]) alo = L->lo[a];
+    if (ahi > L->hi[a]) ahi = L->hi[a];
+    if (alo > ahi) return;
+    i0 = cell_of(L, a, alo);
+    i1 = cell_of(L, a, ahi);
+    for (ia = up ? i0 : i1; up ? ia <= i1 : ia >= i0; ia += up ? 1 : -1) {
+        double s0 = L->lo[a] + ia * L->cell[a], s1 = s0 + L->cell[a], ulo, uhi, vlo, vhi;
+        int iu, iv, u0, u1, v0, v1;
+        if (s0 < alo) s0 = alo;
+        if (s1 > ahi) s1 = ahi;
+        bundle_span(b, u, s0, s1, &ulo, &uhi);
+        bundle_span(b, v, s0, s1, &vlo, &vhi);
+        u0 = cell_of(L, u, ulo);
+        u1 = cell_of(L, u, uhi);
+        v0 = cell_of(L, v, vlo);
+        v1 = cell_of(L, v, vhi);
+        idx[a] = ia;
+        for (iv = v0; iv <= v1; iv++) {
+            idx[v] = iv;
+            for (iu = u0; iu <= u1; iu++) {
+                size_t c;
+                int32_t sub;
+                idx[u] = iu;
+                c = cell_at(L, idx[0], idx[1], idx[2]);
+                if (!(g->occupied[c >> 6] >> (c & 63) & 1)) continue;
+                if (subs && (sub = g->cell_sub[c]) >= 0) {
+                    const GridLevel *S = &g->sub[sub];
+                    if (bundle_narrow(b, S, s0, s1)) bundle_level(g, b, S, s0 - b->e, s1 + b->e, 0);
+                    else bundle_sub_rays(g, b, S, s0 - b->e, s1 + b->e);
+                } else {
+                    bundle_list(g, b, c);
+                }
+                if (b->nlive == 0) return;
+            }
+        }
+    }
+}
+
+int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3 apex,
+                    uint32_t *hint, unsigned char *blocked)
+{
+    Bundle b;
+    Query q[GRID_BUNDLE_MAX];
+    double sum[3] = {0, 0, 0}, alo = INFINITY, ahi = -INFINITY, mmax = 0, kabs = 0, xabs;
+    int i, k, a, up, nblocked;
+    /* in a grid over a cloud, whose top cells are small, a bundle would
+     * make each ray test the primitives of many cells it does not cross */
+    if (n < 2 || n > GRID_BUNDLE_MAX || !g->surfaces || g->float_unsafe) goto single;
+    for (i = 0; i < n; i++) {
+        const double m = v3_maxabs(r[i].o);
+        if (m > GRID_FAR * g->maxabs || m > GRID_FLOAT_MAX) goto single;
+        if (m > mmax) mmax = m;
+        sum[0] += r[i].d.x;
+        sum[1] += r[i].d.y;
+        sum[2] += r[i].d.z;
+    }
+    /* the slabs cross the axis the rays move along most */
+    a = fabs(sum[1]) > fabs(sum[0]) ? 1 : 0;
+    if (fabs(sum[2]) > fabs(sum[a])) a = 2;
+    up = sum[a] > 0;
+    b.up = up;
+    b.a = a;
+    b.u = a == 0 ? 1 : 0;
+    b.v = a == 2 ? 1 : 2;
+    b.x[0] = apex.x;
+    b.x[1] = apex.y;
+    b.x[2] = apex.z;
+    xabs = v3_maxabs(apex);
+    for (k = 0; k < 3; k++) {
+        b.klo[k] = b.clo[k] = INFINITY;
+        b.khi[k] = b.chi[k] = -INFINITY;
+    }
+    for (i = 0; i < n; i++) {
+        const double o[3] = {r[i].o.x, r[i].o.y, r[i].o.z}, d[3] = {r[i].d.x, r[i].d.y, r[i].d.z};
+        /* every ray moves the same way along a, and not too slowly */
+        if (!(up ? d[a] > 0.25 : d[a] < -0.25)) goto single;
+        for (k = 0; k < 3; k++) {
+            double kk, c;
+            if (k == a) continue;
+            kk = d[k] / d[a];
+            c = o[k] - b.x[k] - (o[a] - b.x[a]) * kk;   /* off the apex's line */
+            if (kk < b.klo[k]) b.klo[k] = kk;
+            if (kk > b.khi[k]) b.khi[k] = kk;
+            if (c < b.clo[k]) b.clo[k] = c;
+            if (c > b.chi[k]) b.chi[k] = c;
+            if (fabs(kk) > kabs) kabs = fabs(kk);
+        }
+    }
+    /* the lines' rounding, and the walks' reach beyond each range */
+    b.e = ((mmax + g->maxabs) * GRID_ULPS + (mmax + g->maxabs + xabs) * 1e-12) * (2 + kabs);
+    b.r = r;
+    b.q = q;
+    b.blocked = blocked;
+    b.hint = hint;
+    b.nlive = 0;
+    for (i = 0; i < n; i++) {
+        Query *qi = &q[i];
+        double ta, tb, e0, e1;
+        blocked[i] = 0;
+        qi->tmin = 0;
+        qi->tmax = tmax[i];
+        qi->shift = 0;
+        qi->wide = 0;
+        qi->found = 0;
+        if (*hint < g->nprim && take(g, &r[i], *hint, qi, 1)) {
+            blocked[i] = 1;
+            continue;
+        }
+        memset(qi->mailbox, 0xff, sizeof qi->mailbox);
+        if (*hint < g->nprim) qi->mailbox[*hint % MAILBOX] = *hint;
+        qi->slack = (v3_maxabs(r[i].o) + g->maxabs) * GRID_ULPS;
+        ta = -qi->slack;
+        tb = tmax[i] + qi->slack;
+        if (!clip(g->top.lo, g->top.hi, &r[i], &ta, &tb)) continue;
+        b.ta[i] = ta;
+        b.tb[i] = tb;
+        e0 = coord(r[i].o, a) + ta * coord(r[i].d, a);
+        e1 = coord(r[i].o, a) + tb * coord(r[i].d, a);
+        b.alo[i] = (e0 < e1 ? e0 : e1) - b.e;
+        b.ahi[i] = (e0 < e1 ? e1 : e0) + b.e;
+        if (b.alo[i] < alo) alo = b.alo[i];
+        if (b.ahi[i] > ahi) ahi = b.ahi[i];
+        b.live[b.nlive++] = i;
+    }
+    if (b.nlive == 0) goto done;
+    /* a bundle wider than a few cells would make each ray test too much */
+    for (k = 0; k < 3; k++) {
+        const double far = fmax(fabs(alo - b.x[a]), fabs(ahi - b.x[a]));
+        if (k == a) continue;
+        if (b.chi[k] - b.clo[k] + far * (b.khi[k] - b.klo[k]) > GRID_BUNDLE_CELLS * g->top.cell[k])
+            goto single;
+    }
+    memset(b.mailbox, 0xff, sizeof b.mailbox);
+    if (*hint < g->nprim) b.mailbox[*hint % BUNDLE_MAILBOX] = *hint;
+    bundle_level(g, &b, &g->top, alo, ahi, 1);
+done:
+    for (i = 0; i < n && !blocked[i]; i++) {}
+    if (i == n) *hint = UINT32_MAX;
+    return 1;
+single:
+    /* each ray tries the last blocker found, or the hint given */
+    for (i = 0, nblocked = 0; i < n; i++) {
+        uint32_t h = *hint;
+        blocked[i] = (unsigned char)grid_any_hint(g, &r[i], 0, tmax[i], &h);
+        if (blocked[i]) {
+            *hint = h;
+            nblocked++;
+        }
+    }
+    if (nblocked == 0) *hint = UINT32_MAX;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ */
 /* build                                                               */
 
 static void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
@@ -1458,6 +1759,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
         double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
                                 : GRID_VOLUME_LAMBDA * g->nprim;
         if (surface < 0) goto done;
+        g->surfaces = surface;
         if (!surface && g->nprim >= GRID_SORT_MIN && reorder(g, part, nparts) != 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
         choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);

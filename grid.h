@@ -53,6 +53,7 @@ typedef struct Grid {
     int        brute;           /* no cells: every query tests everything */
     double     maxabs;          /* largest |coordinate| of the bounds */
     int        float_unsafe;    /* maxabs outside the float tests' range */
+    int        surfaces;        /* shaped for surfaces, not a cloud (a coarse top level) */
     GridLevel  top;
     GridLevel *sub;             /* sub-grids of the dense top cells */
     uint32_t   nsub;
@@ -85,6 +86,17 @@ int  grid_any(const Grid *g, const Ray *r, double tmin, double tmax);
  * ray's neighbour tends to be unblocked too, when trying the old blocker
  * would be a test lost. */
 int  grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_t *hint);
+
+/* Shadow rays to one point APEX, at most GRID_BUNDLE_MAX: ray R[i], with
+ * range (0, TMAX[i]), aimed at APEX from its origin (or near it: a ray off
+ * the point only costs time). Sets BLOCKED[i] to grid_any's answer for
+ * it. *HINT is tried first on every ray (any value), and set to the
+ * blocker of one of them, or to UINT32_MAX when none is blocked. Returns
+ * 1 when the rays crossed the grid as one bundle, 0 when one by one (too
+ * few, too far apart, or a grid or origin the bundles do not serve). */
+#define GRID_BUNDLE_MAX 16
+int  grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3 apex,
+                     uint32_t *hint, unsigned char *blocked);
 
 /* The single-precision triangle test alone (for the unit tests): 1 and *t
  * where the ray meets the triangle V (9 floats), whatever the sign of t. */

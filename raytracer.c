@@ -198,7 +198,7 @@ static char *output_path(const char *scene, const char *dir, int32_t index)
     return out;
 }
 
-/* Rows are taken one at a time under the lock (§8), so the threads stay
+/* Rows are taken TRACE_BAND at a time under the lock (§8), so the threads stay
  * busy however uneven the rows; each row is a pure function of the scene,
  * so the image does not depend on which thread renders it. */
 static void *worker(void *arg)
@@ -212,12 +212,13 @@ static void *worker(void *arg)
         if (pl->quit) break;
         seen = pl->job;
         while (pl->next_row < pl->view->height) {
-            int y = pl->next_row++;
+            int y = pl->next_row, n = pl->view->height - y < TRACE_BAND ? pl->view->height - y : TRACE_BAND;
+            pl->next_row += n;
             pthread_mutex_unlock(&pl->lock);
-            trace_rows(pl->sc, pl->g, pl->view, y, y + 1,
+            trace_rows(pl->sc, pl->g, pl->view, y, y + n,
                        pl->rgb + (size_t)y * pl->view->width * 3, &rays);
             pthread_mutex_lock(&pl->lock);
-            pl->rows_done++;
+            pl->rows_done += n;
         }
         pl->rays += rays;
         if (--pl->busy == 0) pthread_cond_signal(&pl->idle);

@@ -25,11 +25,18 @@
 #endif
 
 #define TRACE_HINTS 256
+/* Tiles of pixels shade together: the shadow rays of their primary hits
+ * to each of the first TRACE_BUNDLED lights go as one bundle. */
+#define TRACE_TILE_W  4
+#define TRACE_TILE_H  TRACE_BAND
+#define TRACE_BUNDLED 64
 
 typedef struct Tracer {
     const Scene *sc;
     const Grid  *g;
     uint64_t     rays;
+    uint64_t     pre;           /* bit j: light j is blocked, found for the tile */
+    int          has_pre;       /* the next direct_light may read pre */
     uint32_t     hint[TRACE_HINTS];   /* blocker of light j's last shadow ray, or none; slot j % TRACE_HINTS */
 } Tracer;
 
@@ -139,31 +146,57 @@ static Vec3 trace_ray(Tracer *tr, Vec3 o, Vec3 d, int k, int level)
     return shade(tr, &ray, &s, k, level);
 }
 
+/* §7: the light LT reaching S, whose normal facing the ray is NF: its unit
+ * direction *L, squared distance *R2 and NF . L; 0 when it gives none (S
+ * at the light, or facing away: no shadow ray) */
+static int light_at(const Light *lt, const Surface *s, Vec3 nf, Vec3 *l, double *r2, double *ndl)
+{
+    Vec3 lv = v3_sub(v3_load(lt->pos), s->p);
+    double r;
+    *r2 = v3_dot(lv, lv);
+    r = sqrt(*r2);
+    if (!(r > 0)) return 0;
+    *l = v3_scale(lv, 1.0 / r);
+    *ndl = v3_dot(nf, *l);
+    return *ndl > 0;
+}
+
+/* the shadow ray from PO to the light LT and the end of its range; 0 when
+ * PO is at the light (no ray: nothing can block it) */
+static int shadow_ray(const Light *lt, Vec3 po, Ray *ray, double *tmax)
+{
+    Vec3 sv = v3_sub(v3_load(lt->pos), po);
+    double sd = v3_len(sv);
+    if (!(sd > 0)) return 0;
+    ray_init(ray, po, v3_scale(sv, 1.0 / sd));
+    *tmax = sd * SHADOW_END;
+    return 1;
+}
+
 /* the direct light of every point light at S, seen along D: §7's sum; PO
- * is S's point moved off the surface along NF, where shadow rays start */
+ * is S's point moved off the surface along NF, where shadow rays start.
+ * The first TRACE_BUNDLED lights' shadows may have been found for the
+ * whole tile already (tr->pre). */
 static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 po,
                                   Vec3 d, Vec3 nf)
 {
     const Scene *sc = tr->sc;
     Vec3 L = v3(0, 0, 0), view = v3_scale(d, -1);
     Vec3 kd = v3_load(m->diffuse), ks = v3_load(m->specular);
+    const int has_pre = tr->has_pre;
     uint32_t j;
+    tr->has_pre = 0;                /* for this point only, not those its rays meet */
     for (j = 0; j < sc->nlight; j++) {
         const Light *lt = &sc->light[j];
-        Vec3 x = v3_load(lt->pos), lv = v3_sub(x, s->p), l, sv, E;
-        double r2 = v3_dot(lv, lv), r = sqrt(r2), ndl, sd;
-        if (!(r > 0)) continue;
-        l = v3_scale(lv, 1.0 / r);
-        ndl = v3_dot(nf, l);
-        if (!(ndl > 0)) continue;                 /* facing away: no ray */
-        sv = v3_sub(x, po);
-        sd = v3_len(sv);
-        if (sd > 0) {
-            Ray shadow;
-            ray_init(&shadow, po, v3_scale(sv, 1.0 / sd));
+        Vec3 l, E;
+        Ray shadow;
+        double r2, ndl, tmax;
+        if (!light_at(lt, s, nf, &l, &r2, &ndl)) continue;
+        if (has_pre && j < TRACE_BUNDLED) {
+            if (tr->pre >> j & 1) continue;
+        } else if (shadow_ray(lt, po, &shadow, &tmax)) {
             tr->rays++;
-            if (grid_any_hint(tr->g, &shadow, 0, sd * SHADOW_END, &tr->hint[j % TRACE_HINTS]))
-                continue;
+            if (grid_any_hint(tr->g, &shadow, 0, tmax, &tr->hint[j % TRACE_HINTS])) continue;
         }
         E = v3_scale(v3_load(lt->intensity), 1.0 / (4 * VEC_PI * r2));
         L = v3_add(L, v3_scale(v3_mul(kd, E), ndl));
@@ -178,14 +211,29 @@ static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *
     return L;
 }
 
+/* S's normal facing a ray along D, and D . that normal (exactly) */
+static Vec3 facing(Vec3 d, const Surface *s, double *dnf)
+{
+    double dn = v3_dot(d, s->n);
+    *dnf = dn < 0 ? dn : -dn;
+    return dn < 0 ? s->n : v3_scale(s->n, -1);
+}
+
+/* whether shade lights S, seen along D, by its own point lights: entering,
+ * or opaque; a ray leaving a transparent object is not shaded (§7) */
+static int lit_side(const Material *m, Vec3 d, const Surface *s)
+{
+    return v3_dot(d, s->n) < 0 || !m->transparent;
+}
+
 static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level)
 {
     const Scene *sc = tr->sc;
     const Material *m = &sc->mat[s->mat];
     Vec3 d = ray->d, L, t;
-    double dn = v3_dot(d, s->n), dnf = dn < 0 ? dn : -dn;    /* d . nf, exactly */
-    Vec3 nf = dn < 0 ? s->n : v3_scale(s->n, -1);
-    if (dn < 0 || !m->transparent) {          /* entering, or opaque */
+    double dnf;
+    Vec3 nf = facing(d, s, &dnf);
+    if (lit_side(m, d, s)) {
         Vec3 po = v3_madd(s->p, nf, s->eps);
         L = v3_add(v3_mul(v3_load(m->ambient), v3_load(sc->ambient)),
                    direct_light(tr, m, s, po, d, nf));
@@ -208,32 +256,31 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
 
 /* §5: the nearest hit whose depth along the view axis is in [near, far];
  * a hit in front of the near plane is skipped and the ray goes on, past at
- * most MAX_RECASTS of them (then the background, as for a miss). */
+ * most MAX_RECASTS of them (then the background, as for a miss). 1 and
+ * *RAY, *S: the surface to shade; 0: the background. */
 #define MAX_RECASTS 64
-static Vec3 primary(Tracer *tr, const View *view, Vec3 d)
+static int primary_hit(Tracer *tr, const View *view, Vec3 d, Ray *ray, Surface *s)
 {
     const Camera *c = view->cam;
     double dg = v3_dot(d, view->g);
     double tlo = c->near_clip / dg, thi = c->far_clip / dg;
-    Ray ray;
     Hit h;
-    Surface s;
     int iter;
-    ray_init(&ray, view->e, d);
+    ray_init(ray, view->e, d);
     tr->rays++;                                  /* re-casts count once */
     for (iter = 0; iter < MAX_RECASTS; iter++) {
         double depth;
-        if (!grid_nearest(tr->g, &ray, tlo, thi, &h)) break;
-        surface_at(tr, &ray, &h, &s);
-        depth = s.t * dg;
+        if (!grid_nearest(tr->g, ray, tlo, thi, &h)) break;
+        surface_at(tr, ray, &h, s);
+        depth = s->t * dg;
         if (depth < c->near_clip) {
             tlo = h.t;
             continue;
         }
         if (depth > c->far_clip) break;
-        return shade(tr, &ray, &s, 0, 0);
+        return 1;
     }
-    return v3_load(tr->sc->background);
+    return 0;
 }
 
 static void tracer_init(Tracer *tr, const Scene *sc, const Grid *g)
@@ -242,6 +289,7 @@ static void tracer_init(Tracer *tr, const Scene *sc, const Grid *g)
     tr->sc = sc;
     tr->g = g;
     tr->rays = 0;
+    tr->has_pre = 0;
     memset(tr->hint, 0xff, n * sizeof tr->hint[0]);     /* no blocker yet */
 }
 
@@ -249,26 +297,95 @@ Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
                  uint64_t *rays)
 {
     Tracer tr;
-    Vec3 L;
+    Ray ray;
+    Surface s;
+    Vec3 L = v3_load(sc->background);
     tracer_init(&tr, sc, g);
-    L = primary(&tr, view, view_ray(view, i, j));
+    if (primary_hit(&tr, view, view_ray(view, i, j), &ray, &s)) L = shade(&tr, &ray, &s, 0, 0);
     *rays += tr.rays;
     return L;
+}
+
+/* A tile's pixel between its primary hit and its shading. */
+typedef struct Pixel {
+    Ray      ray;
+    Surface  s;
+    Vec3     po, nf;        /* where its shadow rays start; its normal, facing the ray */
+    int      hit, lit;      /* a surface to shade; lit by its own point lights */
+    uint64_t shadow;        /* bit j: light j is blocked (j < TRACE_BUNDLED) */
+} Pixel;
+
+/* The shadow rays of a tile's lit points to light J, as one bundle. */
+static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j)
+{
+    const Light *lt = &tr->sc->light[j];
+    Ray ray[GRID_BUNDLE_MAX];
+    double tmax[GRID_BUNDLE_MAX];
+    unsigned char blocked[GRID_BUNDLE_MAX];
+    int who[GRID_BUNDLE_MAX], nr = 0, k;
+    for (k = 0; k < n; k++) {
+        Vec3 l;
+        double r2, ndl;
+        if (!px[k].lit || !light_at(lt, &px[k].s, px[k].nf, &l, &r2, &ndl)) continue;
+        if (!shadow_ray(lt, px[k].po, &ray[nr], &tmax[nr])) continue;
+        who[nr++] = k;
+    }
+    if (nr == 0) return;
+    tr->rays += (uint64_t)nr;
+    grid_any_bundle(tr->g, ray, tmax, nr, v3_load(lt->pos), &tr->hint[j % TRACE_HINTS], blocked);
+    for (k = 0; k < nr; k++)
+        if (blocked[k]) px[who[k]].shadow |= (uint64_t)1 << j;
+}
+
+/* Pixels [x0, x0 + w) of rows [y0, y0 + h): primary hits first, then the
+ * shadow rays of the first lights by bundles, then the shading, which
+ * reads those shadows and casts everything else as single rays. */
+static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int h,
+                       unsigned char *rgb, size_t stride)
+{
+    const Scene *sc = tr->sc;
+    Pixel px[TRACE_TILE_W * TRACE_TILE_H];
+    uint32_t nb = sc->nlight < TRACE_BUNDLED ? sc->nlight : TRACE_BUNDLED, j;
+    int n = w * h, k;
+    for (k = 0; k < n; k++) {
+        Pixel *p = &px[k];
+        p->hit = primary_hit(tr, view, view_ray(view, x0 + k % w, y0 + k / w), &p->ray, &p->s);
+        p->lit = p->hit && lit_side(&sc->mat[p->s.mat], p->ray.d, &p->s);
+        p->shadow = 0;
+        if (p->lit) {
+            double dnf;
+            p->nf = facing(p->ray.d, &p->s, &dnf);
+            p->po = v3_madd(p->s.p, p->nf, p->s.eps);
+        }
+    }
+    for (j = 0; j < nb; j++) tile_shadows(tr, px, n, j);
+    for (k = 0; k < n; k++) {
+        unsigned char *o = rgb + (size_t)(k / w) * stride + (size_t)(x0 + k % w) * 3;
+        Vec3 L = v3_load(sc->background);
+        if (px[k].hit) {
+            tr->pre = px[k].shadow;
+            tr->has_pre = px[k].lit;
+            L = shade(tr, &px[k].ray, &px[k].s, 0, 0);
+            tr->has_pre = 0;
+        }
+        o[0] = trace_to_byte(L.x);
+        o[1] = trace_to_byte(L.y);
+        o[2] = trace_to_byte(L.z);
+    }
 }
 
 void trace_rows(const Scene *sc, const Grid *g, const View *view, int y0, int y1,
                 unsigned char *rgb, uint64_t *rays)
 {
+    const size_t stride = (size_t)view->width * 3;
     Tracer tr;
-    int i, j;
+    int x, y;
     tracer_init(&tr, sc, g);
-    for (j = y0; j < y1; j++) {
-        for (i = 0; i < view->width; i++) {
-            Vec3 L = primary(&tr, view, view_ray(view, i, j));
-            rgb[0] = trace_to_byte(L.x);
-            rgb[1] = trace_to_byte(L.y);
-            rgb[2] = trace_to_byte(L.z);
-            rgb += 3;
+    for (y = y0; y < y1; y += TRACE_TILE_H) {
+        const int h = y1 - y < TRACE_TILE_H ? y1 - y : TRACE_TILE_H;
+        for (x = 0; x < view->width; x += TRACE_TILE_W) {
+            const int w = view->width - x < TRACE_TILE_W ? view->width - x : TRACE_TILE_W;
+            trace_tile(&tr, view, x, y, w, h, rgb + (size_t)(y - y0) * stride, stride);
         }
     }
     *rays += tr.rays;

@@ -907,6 +907,71 @@ static void flat_box(void)
     scene_free(&sc);
 }
 
+/* Bundles of shadow rays (grid_any_bundle) answer each of their rays as
+ * grid_any does on brute force: from patches of flat_box's floor, sphere
+ * and cube, narrow and wide, to lights above, low beside, under the
+ * floor, among the objects and far away; some rays aimed off their light,
+ * and hints none, wrong and kept. Most go as bundles; a cloud gets none. */
+static void test_bundles(void)
+{
+    static const double spreads[3] = {0.002, 0.05, 0.6};
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 4242;
+    uint32_t hint = UINT32_MAX;
+    int i, k, nbad = 0, nhint = 0, nbundled = 0, nblocked = 0, nfree = 0, nrays = 0;
+    floor_scene(&b);
+    sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
+    cube_mesh(&b, 0.5, 2.5, 4);
+    CHECK(load(&sc, b.s) == 0);
+    free(b.s);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
+    CHECK(g.surfaces && g.nsub > 0);
+    for (i = 0; i < 6000; i++) {
+        Ray r[GRID_BUNDLE_MAX];
+        double tmax[GRID_BUNDLE_MAX];
+        unsigned char blocked[GRID_BUNDLE_MAX];
+        const int n = 2 + (int)(xorshift(&st) % (GRID_BUNDLE_MAX - 1));
+        const double spread = spreads[i % 3];
+        const Vec3 c = point_on(&sc, (uint32_t)(xorshift(&st) % sc.ntri), &st);
+        Vec3 apex;
+        int any = 0;
+        switch (i % 5) {
+        case 0: apex = v3(range(&st, -10, 10), range(&st, 3, 8), range(&st, -10, 10)); break;
+        case 1: apex = v3(range(&st, 11, 14), range(&st, 0.2, 1), range(&st, -10, 10)); break;
+        case 2: apex = v3(range(&st, -10, 10), range(&st, -3, -0.5), range(&st, -10, 10)); break;
+        case 3: apex = v3(range(&st, -5, 4), range(&st, 0.5, 3), range(&st, -1, 4)); break;
+        default: apex = v3(range(&st, -1000, 1000), 1000, range(&st, -1000, 1000)); break;
+        }
+        if (i % 4 == 0) hint = UINT32_MAX;
+        else if (i % 4 == 1) hint = (uint32_t)(xorshift(&st) % g.nprim);
+        for (k = 0; k < n; k++) {
+            Vec3 o = v3_add(c, v3(range(&st, -spread, spread), range(&st, 0, spread / 4),
+                                  range(&st, -spread, spread)));
+            Vec3 aim = i % 7 == 0 && k == 0 ? v3_add(apex, v3(0.3, -0.2, 0.1)) : apex;
+            ray_init(&r[k], o, v3_norm(v3_sub(aim, o)));
+            tmax[k] = v3_len(v3_sub(apex, o)) * (1 - 1.0 / 8388608.0);
+        }
+        nbundled += grid_any_bundle(&g, r, tmax, n, apex, &hint, blocked);
+        for (k = 0; k < n; k++) {
+            const int want = grid_any(&bf, &r[k], 0, tmax[k]);
+            nbad += blocked[k] != want;
+            nblocked += want;
+            nfree += !want;
+            any |= want;
+            nrays++;
+        }
+        /* the hint: a primitive when some ray was blocked, none when none */
+        nhint += (hint < g.nprim) != any;
+    }
+    CHECK(nbad == 0 && nhint == 0);
+    CHECK(nbundled > 3000 && nblocked > nrays / 10 && nfree > nrays / 10);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
 /* ------------------------------------------------------------------ */
 /* the build on several threads                                        */
 
@@ -1220,6 +1285,7 @@ int main(void)
     test_cells();
     test_grid_vs_brute();
     flat_box();
+    test_bundles();
     test_parallel_build();
     test_ties();
     test_shading();
