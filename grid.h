@@ -94,7 +94,7 @@ int  grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32
  * blocker of one of them, or to UINT32_MAX when none is blocked. Returns
  * 1 when the rays crossed the grid as one bundle, 0 when one by one (too
  * few, too far apart, or a grid or origin the bundles do not serve). */
-#define GRID_BUNDLE_MAX 16
+#define GRID_BUNDLE_MAX 64
 int  grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3 apex,
                      uint32_t *hint, unsigned char *blocked);
 

@@ -27,7 +27,7 @@
 #define TRACE_HINTS 256
 /* Tiles of pixels shade together: the shadow rays of their primary hits
  * to each of the first TRACE_BUNDLED lights go as one bundle. */
-#define TRACE_TILE_W  4
+#define TRACE_TILE_W  8
 #define TRACE_TILE_H  TRACE_BAND
 #define TRACE_BUNDLED 64
 

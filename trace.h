@@ -24,7 +24,7 @@ Vec3 view_ray(const View *view, int i, int j);
 
 /* Rows go to the threads in bands of TRACE_BAND: shading works on tiles
  * of pixels that many rows high. */
-#define TRACE_BAND 4
+#define TRACE_BAND 8
 
 /* Render rows [y0, y1) of VIEW into RGB (width * 3 bytes a row, row y0
  * first). Reads SC and G only. Adds the rays it issued (§1: primary,
