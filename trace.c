@@ -37,6 +37,7 @@ typedef struct Tracer {
     uint64_t     rays;
     uint64_t     pre;           /* bit j: light j is blocked, found for the tile */
     int          has_pre;       /* the next direct_light may read pre */
+    const struct Point *refl;   /* the next reflection, found for the tile, or NULL */
     uint32_t     hint[TRACE_HINTS];   /* blocker of light j's last shadow ray, or none; slot j % TRACE_HINTS */
 } Tracer;
 
@@ -133,16 +134,23 @@ static double spec_pow(double x, double e)
     return r;
 }
 
+/* RAY's nearest hit, ready for shading: 1 and *S, or 0 (the background) */
+static int cast(Tracer *tr, const Ray *ray, Surface *s)
+{
+    Hit h;
+    if (!grid_nearest(tr->g, ray, 0, INFINITY, &h)) return 0;
+    surface_at(tr, ray, &h, s);
+    return 1;
+}
+
 static Vec3 trace_ray(Tracer *tr, Vec3 o, Vec3 d, int k, int level)
 {
     Ray ray;
-    Hit h;
     Surface s;
     if (level > TRACE_MAX_NESTING) return v3(0, 0, 0);
     ray_init(&ray, o, d);
     tr->rays++;
-    if (!grid_nearest(tr->g, &ray, 0, INFINITY, &h)) return v3_load(tr->sc->background);
-    surface_at(tr, &ray, &h, &s);
+    if (!cast(tr, &ray, &s)) return v3_load(tr->sc->background);
     return shade(tr, &ray, &s, k, level);
 }
 
@@ -226,6 +234,15 @@ static int lit_side(const Material *m, Vec3 d, const Surface *s)
     return v3_dot(d, s->n) < 0 || !m->transparent;
 }
 
+/* the mirror direction of D off a surface of normal NF facing it, D . NF
+ * being DNF */
+static Vec3 reflect_dir(Vec3 d, Vec3 nf, double dnf)
+{
+    return v3_norm(v3_madd(d, nf, -2 * dnf));
+}
+
+static NOINLINE Vec3 shade_found(Tracer *tr, int k, int level);
+
 static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level)
 {
     const Scene *sc = tr->sc;
@@ -238,8 +255,9 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
         L = v3_add(v3_mul(v3_load(m->ambient), v3_load(sc->ambient)),
                    direct_light(tr, m, s, po, d, nf));
         if (k < sc->max_depth && m->reflective) {
-            Vec3 rd = v3_norm(v3_madd(d, nf, -2 * dnf));
-            Vec3 c = trace_ray(tr, po, rd, k + 1, level + 1);
+            /* (a tile's primary hit: the reflection may have been found) */
+            Vec3 c = tr->refl != NULL ? shade_found(tr, k + 1, level + 1)
+                                      : trace_ray(tr, po, reflect_dir(d, nf, dnf), k + 1, level + 1);
             L = v3_add(L, v3_mul(v3_load(m->reflection), c));
         }
         if (m->transparent && k < sc->max_depth && refract(d, nf, 1.0 / m->refr_index, &t)) {
@@ -290,6 +308,7 @@ static void tracer_init(Tracer *tr, const Scene *sc, const Grid *g)
     tr->g = g;
     tr->rays = 0;
     tr->has_pre = 0;
+    tr->refl = NULL;
     memset(tr->hint, 0xff, n * sizeof tr->hint[0]);     /* no blocker yet */
 }
 
@@ -306,17 +325,49 @@ Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
     return L;
 }
 
-/* A tile's pixel between its primary hit and its shading. */
-typedef struct Pixel {
+/* A hit of one of a tile's rays, between its query and its shading. */
+typedef struct Point {
     Ray      ray;
     Surface  s;
     Vec3     po, nf;        /* where its shadow rays start; its normal, facing the ray */
     int      hit, lit;      /* a surface to shade; lit by its own point lights */
     uint64_t shadow;        /* bit j: light j is blocked (j < TRACE_BUNDLED) */
+} Point;
+
+/* A tile's pixel: its primary hit, and, where that is a mirror, the hit
+ * of the reflection, the first ray its shading casts. */
+typedef struct Pixel {
+    Point at[2];
+    int   reflects;         /* at[1] is set */
 } Pixel;
 
-/* The shadow rays of a tile's lit points to light J, as one bundle. */
-static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j)
+/* the reflection of a tile's primary hit, found for the tile (tr->refl),
+ * shaded as trace_ray would at depth K */
+static NOINLINE Vec3 shade_found(Tracer *tr, int k, int level)
+{
+    const Point *p = tr->refl;
+    tr->refl = NULL;
+    if (!p->hit) return v3_load(tr->sc->background);
+    tr->pre = p->shadow;
+    tr->has_pre = p->lit;
+    return shade(tr, &p->ray, &p->s, k, level);
+}
+
+/* P's hit (P->hit, P->ray and P->s set) made ready for its shadow rays */
+static void point_ready(const Scene *sc, Point *p)
+{
+    p->lit = p->hit && lit_side(&sc->mat[p->s.mat], p->ray.d, &p->s);
+    p->shadow = 0;
+    if (p->lit) {
+        double dnf;
+        p->nf = facing(p->ray.d, &p->s, &dnf);
+        p->po = v3_madd(p->s.p, p->nf, p->s.eps);
+    }
+}
+
+/* The shadow rays to light J of the tile's lit points of one kind (AT:
+ * primary hits, or their reflections' hits), as one bundle. */
+static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j, int at)
 {
     const Light *lt = &tr->sc->light[j];
     Ray ray[GRID_BUNDLE_MAX];
@@ -324,49 +375,63 @@ static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j)
     unsigned char blocked[GRID_BUNDLE_MAX];
     int who[GRID_BUNDLE_MAX], nr = 0, k;
     for (k = 0; k < n; k++) {
+        const Point *p = &px[k].at[at];
         Vec3 l;
         double r2, ndl;
-        if (!px[k].lit || !light_at(lt, &px[k].s, px[k].nf, &l, &r2, &ndl)) continue;
-        if (!shadow_ray(lt, px[k].po, &ray[nr], &tmax[nr])) continue;
+        if ((at && !px[k].reflects) || !p->lit || !light_at(lt, &p->s, p->nf, &l, &r2, &ndl)) continue;
+        if (!shadow_ray(lt, p->po, &ray[nr], &tmax[nr])) continue;
         who[nr++] = k;
     }
     if (nr == 0) return;
     tr->rays += (uint64_t)nr;
     grid_any_bundle(tr->g, ray, tmax, nr, v3_load(lt->pos), &tr->hint[j % TRACE_HINTS], blocked);
     for (k = 0; k < nr; k++)
-        if (blocked[k]) px[who[k]].shadow |= (uint64_t)1 << j;
+        if (blocked[k]) px[who[k]].at[at].shadow |= (uint64_t)1 << j;
 }
 
-/* Pixels [x0, x0 + w) of rows [y0, y0 + h): primary hits first, then the
- * shadow rays of the first lights by bundles, then the shading, which
- * reads those shadows and casts everything else as single rays. */
+/* Pixels [x0, x0 + w) of rows [y0, y0 + h): primary hits first, and the
+ * hits of their reflections, then the shadow rays of both kinds to the
+ * first lights by bundles, then the shading, which reads those and casts
+ * everything else as single rays. */
 static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int h,
                        unsigned char *rgb, size_t stride)
 {
     const Scene *sc = tr->sc;
     Pixel px[TRACE_TILE_W * TRACE_TILE_H];
     uint32_t nb = sc->nlight < TRACE_BUNDLED ? sc->nlight : TRACE_BUNDLED, j;
-    int n = w * h, k;
+    int n = w * h, k, nrefl = 0;
     for (k = 0; k < n; k++) {
-        Pixel *p = &px[k];
+        Point *p = &px[k].at[0];
         p->hit = primary_hit(tr, view, view_ray(view, x0 + k % w, y0 + k / w), &p->ray, &p->s);
-        p->lit = p->hit && lit_side(&sc->mat[p->s.mat], p->ray.d, &p->s);
-        p->shadow = 0;
-        if (p->lit) {
+        point_ready(sc, p);
+        /* shade's first ray here: its reflection (§7), at depth 1 */
+        px[k].reflects = p->lit && sc->max_depth > 0 && sc->mat[p->s.mat].reflective;
+        if (px[k].reflects) {
+            Point *q = &px[k].at[1];
             double dnf;
-            p->nf = facing(p->ray.d, &p->s, &dnf);
-            p->po = v3_madd(p->s.p, p->nf, p->s.eps);
+            facing(p->ray.d, &p->s, &dnf);
+            ray_init(&q->ray, p->po, reflect_dir(p->ray.d, p->nf, dnf));
+            tr->rays++;
+            q->hit = cast(tr, &q->ray, &q->s);
+            point_ready(sc, q);
+            nrefl++;
         }
     }
-    for (j = 0; j < nb; j++) tile_shadows(tr, px, n, j);
+    for (j = 0; j < nb; j++) {
+        tile_shadows(tr, px, n, j, 0);
+        if (nrefl > 0) tile_shadows(tr, px, n, j, 1);
+    }
     for (k = 0; k < n; k++) {
         unsigned char *o = rgb + (size_t)(k / w) * stride + (size_t)(x0 + k % w) * 3;
+        const Point *p = &px[k].at[0];
         Vec3 L = v3_load(sc->background);
-        if (px[k].hit) {
-            tr->pre = px[k].shadow;
-            tr->has_pre = px[k].lit;
-            L = shade(tr, &px[k].ray, &px[k].s, 0, 0);
+        if (p->hit) {
+            tr->pre = p->shadow;
+            tr->has_pre = p->lit;
+            tr->refl = px[k].reflects ? &px[k].at[1] : NULL;
+            L = shade(tr, &p->ray, &p->s, 0, 0);
             tr->has_pre = 0;
+            tr->refl = NULL;
         }
         o[0] = trace_to_byte(L.x);
         o[1] = trace_to_byte(L.y);
