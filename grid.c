@@ -628,9 +628,11 @@ int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_
  * bundle of them crosses the top level once: slab by slab along the axis
  * they all move along, through the cells that the bounds of their lines
  * cover there. Each ray is still tested on its own, against every
- * primitive of those cells and by its own walk in each sub-grid it
- * meets, so its answer is grid_any's: any hit in its range is one. */
-#define GRID_BUNDLE_CELLS 2.0       /* widest bundle walked as one, in top cells */
+ * primitive of those cells, and by its own walk in each sub-grid it
+ * meets (or, in one the bundle is narrow in, by the same slabs there):
+ * more than its own walk would test, never less, so its answer is
+ * grid_any's: any hit in its range is one. */
+#define GRID_BUNDLE_CELLS 2.0       /* widest bundle walked as one, in cells of the level */
 #define BUNDLE_MAILBOX    64
 
 typedef struct Bundle {
