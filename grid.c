@@ -419,14 +419,20 @@ typedef struct Axis {
     int    left;                /* steps until the walk leaves L */
 } Axis;
 
+/* the cell of L holding coordinate X on axis K, clamped to L */
+HOT int cell_of(const GridLevel *L, int k, double x)
+{
+    const double c = (x - L->lo[k]) * L->inv_cell[k];
+    return c <= 0 ? 0 : c >= L->n[k] ? L->n[k] - 1 : (int)c;
+}
+
 /* Axis K of the walk through L from t0 (inside L's box); returns the
  * index of the cell it starts in. */
 HOT int axis_start(const GridLevel *L, const Ray *r, int k, double o, double d,
                    double t0, long scale, Axis *a)
 {
     const int neg = r->neg[k];
-    const double x = (o + t0 * d - L->lo[k]) * L->inv_cell[k];
-    const int i = x <= 0 ? 0 : x >= L->n[k] ? L->n[k] - 1 : (int)x;
+    const int i = cell_of(L, k, o + t0 * d);
     a->left = neg ? i + 1 : L->n[k] - i;
     a->stride = neg ? -scale : scale;
     a->tdelta = L->cell[k] * fabs(r->inv[k]);
@@ -535,6 +541,23 @@ static int walk_sub_any(const Grid *g, const GridLevel *L, const Ray *r, double 
     return walk_level(g, L, r, ta, tb, q, 0, 1);
 }
 
+/* For a walk of query Q (range set, shift SHIFT) from a ray whose
+ * origin's largest |coordinate| is M: Q's mailbox (holding HINT, tested
+ * already) and slack, and in *TA, *TB the walks' range in the tests'
+ * terms, not yet clipped to the grid's box. */
+HOT void query_range(const Grid *g, double m, double shift, uint32_t hint, Query *q, double *ta,
+                     double *tb)
+{
+    memset(q->mailbox, 0xff, sizeof q->mailbox);
+    if (hint < g->nprim) q->mailbox[hint % MAILBOX] = hint;
+    /* Float hit distances are off by a few ulps of the coordinates
+     * involved, and a moved origin's by a few of the shift: walks reach
+     * this far beyond their range. */
+    q->slack = (m + g->maxabs) * GRID_ULPS + fabs(shift) * GRID_SHIFT_ULPS;
+    *ta = q->tmin - shift - q->slack;
+    *tb = q->tmax - shift + q->slack;
+}
+
 /* Answer query Q from ray R, whose origin's largest |coordinate| is M,
  * with the tests' distances Q's shift short of the query's. */
 HOT int query_from(const Grid *g, const Ray *r, double m, uint32_t hint, Query *q, int any)
@@ -550,14 +573,7 @@ HOT int query_from(const Grid *g, const Ray *r, double m, uint32_t hint, Query *
         return q->found;
     }
     if (g->ncells == 0) return 0;
-    memset(q->mailbox, 0xff, sizeof q->mailbox);
-    if (hint < g->nprim) q->mailbox[hint % MAILBOX] = hint;
-    /* Float hit distances are off by a few ulps of the coordinates
-     * involved, and a moved origin's by a few of the shift: walks reach
-     * this far beyond their range. */
-    q->slack = (m + g->maxabs) * GRID_ULPS + fabs(q->shift) * GRID_SHIFT_ULPS;
-    ta = q->tmin - q->shift - q->slack;
-    tb = q->tmax - q->shift + q->slack;
+    query_range(g, m, q->shift, hint, q, &ta, &tb);
     return (clip(g->top.lo, g->top.hi, r, &ta, &tb) && walk_level(g, &g->top, r, ta, tb, q, 1, any)) ||
            q->found;
 }
@@ -664,13 +680,6 @@ HOT void bundle_block(Bundle *b, int j)
     b->blocked[i] = 1;
     *b->hint = b->q[i].best.prim;
     b->live[j] = b->live[--b->nlive];
-}
-
-/* the cell of L holding coordinate X on axis K, clamped to L */
-HOT int cell_of(const GridLevel *L, int k, double x)
-{
-    const double c = (x - L->lo[k]) * L->inv_cell[k];
-    return c <= 0 ? 0 : c >= L->n[k] ? L->n[k] - 1 : (int)c;
 }
 
 /* Primitives P[0 .. n-1] for the any query Q of ray R, triangles four at
@@ -868,22 +877,18 @@ int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3
     b.nlive = 0;
     for (i = 0; i < n; i++) {
         Query *qi = &q[i];
+        const double m = v3_maxabs(r[i].o);
         double ta, tb, e0, e1;
-        blocked[i] = 0;
+        /* grid_any's query, as query_from starts it: the bundles take no
+         * far origin (no shift) and no wide tests */
         qi->tmin = 0;
         qi->tmax = tmax[i];
         qi->shift = 0;
         qi->wide = 0;
         qi->found = 0;
-        if (*hint < g->nprim && take(g, &r[i], *hint, qi, 1)) {
-            blocked[i] = 1;
-            continue;
-        }
-        memset(qi->mailbox, 0xff, sizeof qi->mailbox);
-        if (*hint < g->nprim) qi->mailbox[*hint % MAILBOX] = *hint;
-        qi->slack = (v3_maxabs(r[i].o) + g->maxabs) * GRID_ULPS;
-        ta = -qi->slack;
-        tb = tmax[i] + qi->slack;
+        blocked[i] = *hint < g->nprim && take(g, &r[i], *hint, qi, 1);
+        if (blocked[i]) continue;
+        query_range(g, m, 0, *hint, qi, &ta, &tb);
         if (!clip(g->top.lo, g->top.hi, &r[i], &ta, &tb)) continue;
         b.ta[i] = ta;
         b.tb[i] = tb;

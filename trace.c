@@ -35,9 +35,6 @@ typedef struct Tracer {
     const Scene *sc;
     const Grid  *g;
     uint64_t     rays;
-    uint64_t     pre;           /* bit j: light j is blocked, found for the tile */
-    int          has_pre;       /* the next direct_light may read pre */
-    const struct Point *refl;   /* the next reflection, found for the tile, or NULL */
     uint32_t     hint[TRACE_HINTS];   /* blocker of light j's last shadow ray, or none; slot j % TRACE_HINTS */
 } Tracer;
 
@@ -117,7 +114,11 @@ static int refract(Vec3 d, Vec3 n, double eta, Vec3 *out)
     return 1;
 }
 
-static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level);
+/* A hit a tile found before shading it (defined with the tiles). */
+typedef struct Point Point;
+
+static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level,
+                  const uint64_t *shadow, const Point *refl);
 
 /* x^e for the Blinn-Phong factor, x in [0, 1]: whole exponents up to 4096
  * (the usual ones) by repeated squaring, a few ulps from pow and several
@@ -151,7 +152,7 @@ static Vec3 trace_ray(Tracer *tr, Vec3 o, Vec3 d, int k, int level)
     ray_init(&ray, o, d);
     tr->rays++;
     if (!cast(tr, &ray, &s)) return v3_load(tr->sc->background);
-    return shade(tr, &ray, &s, k, level);
+    return shade(tr, &ray, &s, k, level, NULL, NULL);
 }
 
 /* §7: the light LT reaching S, whose normal facing the ray is NF: its unit
@@ -183,25 +184,23 @@ static int shadow_ray(const Light *lt, Vec3 po, Ray *ray, double *tmax)
 
 /* the direct light of every point light at S, seen along D: §7's sum; PO
  * is S's point moved off the surface along NF, where shadow rays start.
- * The first TRACE_BUNDLED lights' shadows may have been found for the
- * whole tile already (tr->pre). */
+ * BLOCKED, where a tile found the shadows: bit j, light j is blocked, for
+ * the first TRACE_BUNDLED lights; the rest are cast here. */
 static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 po,
-                                  Vec3 d, Vec3 nf)
+                                  Vec3 d, Vec3 nf, const uint64_t *blocked)
 {
     const Scene *sc = tr->sc;
     Vec3 L = v3(0, 0, 0), view = v3_scale(d, -1);
     Vec3 kd = v3_load(m->diffuse), ks = v3_load(m->specular);
-    const int has_pre = tr->has_pre;
     uint32_t j;
-    tr->has_pre = 0;                /* for this point only, not those its rays meet */
     for (j = 0; j < sc->nlight; j++) {
         const Light *lt = &sc->light[j];
         Vec3 l, E;
         Ray shadow;
         double r2, ndl, tmax;
         if (!light_at(lt, s, nf, &l, &r2, &ndl)) continue;
-        if (has_pre && j < TRACE_BUNDLED) {
-            if (tr->pre >> j & 1) continue;
+        if (blocked != NULL && j < TRACE_BUNDLED) {
+            if (*blocked >> j & 1) continue;
         } else if (shadow_ray(lt, po, &shadow, &tmax)) {
             tr->rays++;
             if (grid_any_hint(tr->g, &shadow, 0, tmax, &tr->hint[j % TRACE_HINTS])) continue;
@@ -241,9 +240,12 @@ static Vec3 reflect_dir(Vec3 d, Vec3 nf, double dnf)
     return v3_norm(v3_madd(d, nf, -2 * dnf));
 }
 
-static NOINLINE Vec3 shade_found(Tracer *tr, int k, int level);
+static NOINLINE Vec3 shade_found(Tracer *tr, const Point *p, int k, int level);
 
-static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level)
+/* SHADOW and REFL: what a tile found for its primary hit S (or NULL): the
+ * shadows of its first lights (direct_light), the hit of its reflection */
+static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level,
+                  const uint64_t *shadow, const Point *refl)
 {
     const Scene *sc = tr->sc;
     const Material *m = &sc->mat[s->mat];
@@ -253,11 +255,10 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
     if (lit_side(m, d, s)) {
         Vec3 po = v3_madd(s->p, nf, s->eps);
         L = v3_add(v3_mul(v3_load(m->ambient), v3_load(sc->ambient)),
-                   direct_light(tr, m, s, po, d, nf));
+                   direct_light(tr, m, s, po, d, nf, shadow));
         if (k < sc->max_depth && m->reflective) {
-            /* (a tile's primary hit: the reflection may have been found) */
-            Vec3 c = tr->refl != NULL ? shade_found(tr, k + 1, level + 1)
-                                      : trace_ray(tr, po, reflect_dir(d, nf, dnf), k + 1, level + 1);
+            Vec3 c = refl != NULL ? shade_found(tr, refl, k + 1, level + 1)
+                                  : trace_ray(tr, po, reflect_dir(d, nf, dnf), k + 1, level + 1);
             L = v3_add(L, v3_mul(v3_load(m->reflection), c));
         }
         if (m->transparent && k < sc->max_depth && refract(d, nf, 1.0 / m->refr_index, &t)) {
@@ -307,8 +308,6 @@ static void tracer_init(Tracer *tr, const Scene *sc, const Grid *g)
     tr->sc = sc;
     tr->g = g;
     tr->rays = 0;
-    tr->has_pre = 0;
-    tr->refl = NULL;
     memset(tr->hint, 0xff, n * sizeof tr->hint[0]);     /* no blocker yet */
 }
 
@@ -320,19 +319,20 @@ Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
     Surface s;
     Vec3 L = v3_load(sc->background);
     tracer_init(&tr, sc, g);
-    if (primary_hit(&tr, view, view_ray(view, i, j), &ray, &s)) L = shade(&tr, &ray, &s, 0, 0);
+    if (primary_hit(&tr, view, view_ray(view, i, j), &ray, &s)) L = shade(&tr, &ray, &s, 0, 0, NULL, NULL);
     *rays += tr.rays;
     return L;
 }
 
 /* A hit of one of a tile's rays, between its query and its shading. */
-typedef struct Point {
+struct Point {
     Ray      ray;
     Surface  s;
     Vec3     po, nf;        /* where its shadow rays start; its normal, facing the ray */
+    double   dnf;           /* ray . nf */
     int      hit, lit;      /* a surface to shade; lit by its own point lights */
     uint64_t shadow;        /* bit j: light j is blocked (j < TRACE_BUNDLED) */
-} Point;
+};
 
 /* A tile's pixel: its primary hit, and, where that is a mirror, the hit
  * of the reflection, the first ray its shading casts. */
@@ -341,16 +341,12 @@ typedef struct Pixel {
     int   reflects;         /* at[1] is set */
 } Pixel;
 
-/* the reflection of a tile's primary hit, found for the tile (tr->refl),
- * shaded as trace_ray would at depth K */
-static NOINLINE Vec3 shade_found(Tracer *tr, int k, int level)
+/* P, the reflection of a tile's primary hit, found for the tile, shaded
+ * as trace_ray would at depth K */
+static NOINLINE Vec3 shade_found(Tracer *tr, const Point *p, int k, int level)
 {
-    const Point *p = tr->refl;
-    tr->refl = NULL;
     if (!p->hit) return v3_load(tr->sc->background);
-    tr->pre = p->shadow;
-    tr->has_pre = p->lit;
-    return shade(tr, &p->ray, &p->s, k, level);
+    return shade(tr, &p->ray, &p->s, k, level, &p->shadow, NULL);
 }
 
 /* P's hit (P->hit, P->ray and P->s set) made ready for its shadow rays */
@@ -359,8 +355,7 @@ static void point_ready(const Scene *sc, Point *p)
     p->lit = p->hit && lit_side(&sc->mat[p->s.mat], p->ray.d, &p->s);
     p->shadow = 0;
     if (p->lit) {
-        double dnf;
-        p->nf = facing(p->ray.d, &p->s, &dnf);
+        p->nf = facing(p->ray.d, &p->s, &p->dnf);
         p->po = v3_madd(p->s.p, p->nf, p->s.eps);
     }
 }
@@ -408,9 +403,7 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
         px[k].reflects = p->lit && sc->max_depth > 0 && sc->mat[p->s.mat].reflective;
         if (px[k].reflects) {
             Point *q = &px[k].at[1];
-            double dnf;
-            facing(p->ray.d, &p->s, &dnf);
-            ray_init(&q->ray, p->po, reflect_dir(p->ray.d, p->nf, dnf));
+            ray_init(&q->ray, p->po, reflect_dir(p->ray.d, p->nf, p->dnf));
             tr->rays++;
             q->hit = cast(tr, &q->ray, &q->s);
             point_ready(sc, q);
@@ -425,14 +418,7 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
         unsigned char *o = rgb + (size_t)(k / w) * stride + (size_t)(x0 + k % w) * 3;
         const Point *p = &px[k].at[0];
         Vec3 L = v3_load(sc->background);
-        if (p->hit) {
-            tr->pre = p->shadow;
-            tr->has_pre = p->lit;
-            tr->refl = px[k].reflects ? &px[k].at[1] : NULL;
-            L = shade(tr, &p->ray, &p->s, 0, 0);
-            tr->has_pre = 0;
-            tr->refl = NULL;
-        }
+        if (p->hit) L = shade(tr, &p->ray, &p->s, 0, 0, &p->shadow, px[k].reflects ? &px[k].at[1] : NULL);
         o[0] = trace_to_byte(L.x);
         o[1] = trace_to_byte(L.y);
         o[2] = trace_to_byte(L.z);

@@ -911,7 +911,7 @@ static void flat_box(void)
  * grid_any does on brute force: from patches of flat_box's floor, sphere
  * and cube, narrow and wide, to lights above, low beside, under the
  * floor, among the objects and far away; some rays aimed off their light,
- * and hints none, wrong and kept. Most go as bundles; a cloud gets none. */
+ * and hints none, wrong and kept. Most go as bundles. */
 static void test_bundles(void)
 {
     static const double spreads[3] = {0.002, 0.05, 0.6};
