@@ -734,6 +734,20 @@ HOT int bundle_narrow(const Bundle *b, const GridLevel *L, double s0, double s1)
     return hi - lo <= GRID_BUNDLE_CELLS * L->cell[b->v];
 }
 
+/* whether the bundle's lines where a is in [s0, s1] miss the box of L,
+ * which its primitives shrink within its cell */
+HOT int bundle_misses(const Bundle *b, const GridLevel *L, double s0, double s1)
+{
+    const double n0 = (s0 > L->lo[b->a] ? s0 : L->lo[b->a]) - b->e;
+    const double n1 = (s1 < L->hi[b->a] ? s1 : L->hi[b->a]) + b->e;
+    double lo, hi;
+    if (n0 > n1) return 1;
+    bundle_span(b, b->u, n0, n1, &lo, &hi);
+    if (hi < L->lo[b->u] || lo > L->hi[b->u]) return 1;
+    bundle_span(b, b->v, n0, n1, &lo, &hi);
+    return hi < L->lo[b->v] || lo > L->hi[b->v];
+}
+
 /* The primitives of cell C, for every live ray. */
 HOT void bundle_list(const Grid *g, Bundle *b, size_t c)
 {
@@ -807,6 +821,7 @@ static void bundle_level(const Grid *g, Bundle *b, const GridLevel *L, double al
                 if (!(g->occupied[c >> 6] >> (c & 63) & 1)) continue;
                 if (subs && (sub = g->cell_sub[c]) >= 0) {
                     const GridLevel *S = &g->sub[sub];
+                    if (bundle_misses(b, S, s0, s1)) continue;
                     if (bundle_narrow(b, S, s0, s1)) bundle_level(g, b, S, s0 - b->e, s1 + b->e, 0);
                     else bundle_sub_rays(g, b, S, s0 - b->e, s1 + b->e);
                 } else {
