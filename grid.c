@@ -239,6 +239,7 @@ HOT int precedes(const Grid *g, uint32_t a, uint32_t b)
 typedef struct Query {
     uint32_t mailbox[MAILBOX];  /* a primitive tested once need not be again */
     double tmin, tmax;
+    double tstart;          /* the walks start here if past tmin: nothing lies before */
     double shift;           /* the tests' ray starts this far along the query's */
     double slack;           /* how far float hit distances may be off */
     int    wide;            /* double-precision triangle tests */
@@ -554,7 +555,7 @@ HOT void query_range(const Grid *g, double m, double shift, uint32_t hint, Query
      * involved, and a moved origin's by a few of the shift: walks reach
      * this far beyond their range. */
     q->slack = (m + g->maxabs) * GRID_ULPS + fabs(shift) * GRID_SHIFT_ULPS;
-    *ta = q->tmin - shift - q->slack;
+    *ta = (q->tstart > q->tmin ? q->tstart : q->tmin) - shift - q->slack;
     *tb = q->tmax - shift + q->slack;
 }
 
@@ -609,9 +610,15 @@ HOT int query(const Grid *g, const Ray *r, uint32_t hint, Query *q, int any)
 
 int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
 {
+    return grid_nearest_from(g, r, tmin, tmax, 0, h);
+}
+
+int grid_nearest_from(const Grid *g, const Ray *r, double tmin, double tmax, double tstart, Hit *h)
+{
     Query q;
     q.tmin = tmin;
     q.tmax = tmax;
+    q.tstart = tstart;
     if (!query(g, r, UINT32_MAX, &q, 0)) return 0;
     *h = q.best;
     if (g->id != NULL) h->prim = g->id[h->prim];
@@ -629,6 +636,7 @@ int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_
     Query q;
     q.tmin = tmin;
     q.tmax = tmax;
+    q.tstart = tmin;
     if (!query(g, r, *hint, &q, 1)) {
         *hint = UINT32_MAX;
         return 0;
@@ -833,19 +841,20 @@ static void bundle_level(const Grid *g, Bundle *b, const GridLevel *L, double al
     }
 }
 
-int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3 apex,
-                    uint32_t *hint, unsigned char *blocked)
+/* The bounds of the lines of rays R[0 .. n-1] about APEX, in *B (its axis,
+ * slopes, offsets and rounding allowance): 0 when the rays do not make a
+ * bundle (too many, all not moving the same way along one axis, a far
+ * origin, or a grid the bundles do not serve). */
+static int bundle_lines(const Grid *g, Bundle *b, const Ray *r, int n, Vec3 apex)
 {
-    Bundle b;
-    Query q[GRID_BUNDLE_MAX];
-    double sum[3] = {0, 0, 0}, alo = INFINITY, ahi = -INFINITY, mmax = 0, kabs = 0, xabs;
-    int i, k, a, up, nblocked;
+    double sum[3] = {0, 0, 0}, mmax = 0, kabs = 0, xabs;
+    int i, k, a, up;
     /* in a grid over a cloud, whose top cells are small, a bundle would
      * make each ray test the primitives of many cells it does not cross */
-    if (n < 2 || n > GRID_BUNDLE_MAX || !g->surfaces || g->float_unsafe) goto single;
+    if (n < 1 || n > GRID_BUNDLE_MAX || !g->surfaces || g->float_unsafe || g->ncells == 0) return 0;
     for (i = 0; i < n; i++) {
         const double m = v3_maxabs(r[i].o);
-        if (m > GRID_FAR * g->maxabs || m > GRID_FLOAT_MAX) goto single;
+        if (m > GRID_FAR * g->maxabs || m > GRID_FLOAT_MAX) return 0;
         if (m > mmax) mmax = m;
         sum[0] += r[i].d.x;
         sum[1] += r[i].d.y;
@@ -855,36 +864,48 @@ int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3
     a = fabs(sum[1]) > fabs(sum[0]) ? 1 : 0;
     if (fabs(sum[2]) > fabs(sum[a])) a = 2;
     up = sum[a] > 0;
-    b.up = up;
-    b.a = a;
-    b.u = a == 0 ? 1 : 0;
-    b.v = a == 2 ? 1 : 2;
-    b.x[0] = apex.x;
-    b.x[1] = apex.y;
-    b.x[2] = apex.z;
+    b->up = up;
+    b->a = a;
+    b->u = a == 0 ? 1 : 0;
+    b->v = a == 2 ? 1 : 2;
+    b->x[0] = apex.x;
+    b->x[1] = apex.y;
+    b->x[2] = apex.z;
     xabs = v3_maxabs(apex);
     for (k = 0; k < 3; k++) {
-        b.klo[k] = b.clo[k] = INFINITY;
-        b.khi[k] = b.chi[k] = -INFINITY;
+        b->klo[k] = b->clo[k] = INFINITY;
+        b->khi[k] = b->chi[k] = -INFINITY;
     }
     for (i = 0; i < n; i++) {
         const double o[3] = {r[i].o.x, r[i].o.y, r[i].o.z}, d[3] = {r[i].d.x, r[i].d.y, r[i].d.z};
         /* every ray moves the same way along a, and not too slowly */
-        if (!(up ? d[a] > 0.25 : d[a] < -0.25)) goto single;
+        if (!(up ? d[a] > 0.25 : d[a] < -0.25)) return 0;
         for (k = 0; k < 3; k++) {
             double kk, c;
             if (k == a) continue;
             kk = d[k] / d[a];
-            c = o[k] - b.x[k] - (o[a] - b.x[a]) * kk;   /* off the apex's line */
-            if (kk < b.klo[k]) b.klo[k] = kk;
-            if (kk > b.khi[k]) b.khi[k] = kk;
-            if (c < b.clo[k]) b.clo[k] = c;
-            if (c > b.chi[k]) b.chi[k] = c;
+            c = o[k] - b->x[k] - (o[a] - b->x[a]) * kk;   /* off the apex's line */
+            if (kk < b->klo[k]) b->klo[k] = kk;
+            if (kk > b->khi[k]) b->khi[k] = kk;
+            if (c < b->clo[k]) b->clo[k] = c;
+            if (c > b->chi[k]) b->chi[k] = c;
             if (fabs(kk) > kabs) kabs = fabs(kk);
         }
     }
     /* the lines' rounding, and the walks' reach beyond each range */
-    b.e = ((mmax + g->maxabs) * GRID_ULPS + (mmax + g->maxabs + xabs) * 1e-12) * (2 + kabs);
+    b->e = ((mmax + g->maxabs) * GRID_ULPS + (mmax + g->maxabs + xabs) * 1e-12) * (2 + kabs);
+    return 1;
+}
+
+int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3 apex,
+                    uint32_t *hint, unsigned char *blocked)
+{
+    Bundle b;
+    Query q[GRID_BUNDLE_MAX];
+    double alo = INFINITY, ahi = -INFINITY;
+    int i, k, a, nblocked;
+    if (n < 2 || !bundle_lines(g, &b, r, n, apex)) goto single;
+    a = b.a;
     b.r = r;
     b.q = q;
     b.blocked = blocked;
@@ -898,6 +919,7 @@ int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3
          * far origin (no shift) and no wide tests */
         qi->tmin = 0;
         qi->tmax = tmax[i];
+        qi->tstart = 0;
         qi->shift = 0;
         qi->wide = 0;
         qi->found = 0;
@@ -942,6 +964,75 @@ single:
     }
     if (nblocked == 0) *hint = UINT32_MAX;
     return 0;
+}
+
+/* The rays from one point cross the same empty top cells before they
+ * reach an occupied one: the bundle of their lines goes slab by slab from
+ * the point, as the shadow bundles do, until a slab where the cells its
+ * lines cover hold something, or are more than GRID_START_CELLS across.
+ * Before that slab every ray meets only empty cells, which no primitive's
+ * cells (widened by its margin) reach: its walk may start there. */
+#define GRID_START_CELLS 4
+
+void grid_empty_start(const Grid *g, const Ray *r, int n, double *tstart)
+{
+    const GridLevel *L = &g->top;
+    Bundle b;
+    double alo, ahi, stop, oa;
+    int i, ia, i0, i1, a, u, v, idx[3];
+    for (i = 0; i < n; i++) tstart[i] = 0;
+    for (i = 1; i < n; i++)
+        if (r[i].o.x != r[0].o.x || r[i].o.y != r[0].o.y || r[i].o.z != r[0].o.z) return;
+    if (!bundle_lines(g, &b, r, n, r[0].o)) return;
+    a = b.a;
+    u = b.u;
+    v = b.v;
+    oa = coord(r[0].o, a);
+    alo = b.up ? (oa > L->lo[a] ? oa : L->lo[a]) : L->lo[a];
+    ahi = b.up ? L->hi[a] : (oa < L->hi[a] ? oa : L->hi[a]);
+    if (!(alo < ahi)) return;
+    i0 = cell_of(L, a, alo);
+    i1 = cell_of(L, a, ahi);
+    /* past the box, if no slab holds anything */
+    stop = b.up ? ahi : alo;
+    for (ia = b.up ? i0 : i1; b.up ? ia <= i1 : ia >= i0; ia += b.up ? 1 : -1) {
+        double s0 = L->lo[a] + ia * L->cell[a], s1 = s0 + L->cell[a], ulo, uhi, vlo, vhi;
+        int iu, iv, u0, u1, v0, v1;
+        if (s0 < alo) s0 = alo;
+        if (s1 > ahi) s1 = ahi;
+        bundle_span(&b, u, s0, s1, &ulo, &uhi);
+        bundle_span(&b, v, s0, s1, &vlo, &vhi);
+        /* lines outside the box there meet nothing */
+        if (uhi < L->lo[u] || ulo > L->hi[u] || vhi < L->lo[v] || vlo > L->hi[v]) continue;
+        u0 = cell_of(L, u, ulo);
+        u1 = cell_of(L, u, uhi);
+        v0 = cell_of(L, v, vlo);
+        v1 = cell_of(L, v, vhi);
+        if (u1 - u0 >= GRID_START_CELLS || v1 - v0 >= GRID_START_CELLS) {
+            stop = b.up ? s0 : s1;
+            break;
+        }
+        idx[a] = ia;
+        for (iv = v0; iv <= v1; iv++) {
+            idx[v] = iv;
+            for (iu = u0; iu <= u1; iu++) {
+                size_t c;
+                idx[u] = iu;
+                c = cell_at(L, idx[0], idx[1], idx[2]);
+                if (g->occupied[c >> 6] >> (c & 63) & 1) {
+                    stop = b.up ? s0 : s1;
+                    goto found;
+                }
+            }
+        }
+    }
+found:
+    /* short of the slab by the lines' rounding allowance */
+    stop += b.up ? -b.e : b.e;
+    for (i = 0; i < n; i++) {
+        const double t = (stop - oa) / coord(r[i].d, a);
+        tstart[i] = t > 0 ? t : 0;
+    }
 }
 
 /* ------------------------------------------------------------------ */

@@ -76,6 +76,16 @@ void grid_free(Grid *g);            /* safe on a zeroed Grid */
  * does not depend on the traversal. */
 int  grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h);
 
+/* The same answer, the walk starting at TSTART where that is past TMIN:
+ * a t before which nothing lies on the ray (grid_empty_start). */
+int  grid_nearest_from(const Grid *g, const Ray *r, double tmin, double tmax, double tstart,
+                       Hit *h);
+
+/* For rays R[0 .. n-1] from one point (a tile's primary rays; at most
+ * GRID_BUNDLE_MAX), in TSTART[i] a t before which ray i meets nothing in
+ * the grid (0 where none is known). */
+void grid_empty_start(const Grid *g, const Ray *r, int n, double *tstart);
+
 /* Some hit with tmin < t < tmax (shadow rays): 1 or 0. */
 int  grid_any(const Grid *g, const Ray *r, double tmin, double tmax);
 

@@ -278,18 +278,17 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
  * most MAX_RECASTS of them (then the background, as for a miss). 1 and
  * *RAY, *S: the surface to shade; 0: the background. */
 #define MAX_RECASTS 64
-static int primary_hit(Tracer *tr, const View *view, Vec3 d, Ray *ray, Surface *s)
+static int primary_hit(Tracer *tr, const View *view, const Ray *ray, double tstart, Surface *s)
 {
     const Camera *c = view->cam;
-    double dg = v3_dot(d, view->g);
+    double dg = v3_dot(ray->d, view->g);
     double tlo = c->near_clip / dg, thi = c->far_clip / dg;
     Hit h;
     int iter;
-    ray_init(ray, view->e, d);
     tr->rays++;                                  /* re-casts count once */
     for (iter = 0; iter < MAX_RECASTS; iter++) {
         double depth;
-        if (!grid_nearest(tr->g, ray, tlo, thi, &h)) break;
+        if (!grid_nearest_from(tr->g, ray, tlo, thi, tstart, &h)) break;
         surface_at(tr, ray, &h, s);
         depth = s->t * dg;
         if (depth < c->near_clip) {
@@ -319,7 +318,8 @@ Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
     Surface s;
     Vec3 L = v3_load(sc->background);
     tracer_init(&tr, sc, g);
-    if (primary_hit(&tr, view, view_ray(view, i, j), &ray, &s)) L = shade(&tr, &ray, &s, 0, 0, NULL, NULL);
+    ray_init(&ray, view->e, view_ray(view, i, j));
+    if (primary_hit(&tr, view, &ray, 0, &s)) L = shade(&tr, &ray, &s, 0, 0, NULL, NULL);
     *rays += tr.rays;
     return L;
 }
@@ -394,10 +394,16 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
     const Scene *sc = tr->sc;
     Pixel px[TRACE_TILE_W * TRACE_TILE_H];
     uint32_t nb = sc->nlight < TRACE_BUNDLED ? sc->nlight : TRACE_BUNDLED, j;
+    Ray eye[TRACE_TILE_W * TRACE_TILE_H];
+    double tstart[TRACE_TILE_W * TRACE_TILE_H];
     int n = w * h, k, nrefl = 0;
+    /* the primary rays pass the empty cells before the scene together */
+    for (k = 0; k < n; k++) ray_init(&eye[k], view->e, view_ray(view, x0 + k % w, y0 + k / w));
+    grid_empty_start(tr->g, eye, n, tstart);
     for (k = 0; k < n; k++) {
         Point *p = &px[k].at[0];
-        p->hit = primary_hit(tr, view, view_ray(view, x0 + k % w, y0 + k / w), &p->ray, &p->s);
+        p->ray = eye[k];
+        p->hit = primary_hit(tr, view, &p->ray, tstart[k], &p->s);
         point_ready(sc, p);
         /* shade's first ray here: its reflection (§7), at depth 1 */
         px[k].reflects = p->lit && sc->max_depth > 0 && sc->mat[p->s.mat].reflective;

@@ -907,6 +907,20 @@ static void flat_box(void)
     scene_free(&sc);
 }
 
+/* a floor, a sphere and a cube of triangles: *SC, its grid *G (over
+ * surfaces, with sub-grids) and a brute-force one *BF */
+static void bundle_scene(Scene *sc, Grid *g, Grid *bf)
+{
+    Buf b = {NULL, 0, 0};
+    floor_scene(&b);
+    sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
+    cube_mesh(&b, 0.5, 2.5, 4);
+    CHECK(load(sc, b.s) == 0);
+    free(b.s);
+    CHECK(grid_build(g, sc, 0, 1) == 0 && grid_build(bf, sc, 1, 1) == 0);
+    CHECK(g->surfaces && g->nsub > 0);
+}
+
 /* Bundles of shadow rays (grid_any_bundle) answer each of their rays as
  * grid_any does on brute force: from patches of flat_box's floor, sphere
  * and cube, narrow and wide, to lights above, low beside, under the
@@ -915,19 +929,12 @@ static void flat_box(void)
 static void test_bundles(void)
 {
     static const double spreads[3] = {0.002, 0.05, 0.6};
-    Buf b = {NULL, 0, 0};
     Scene sc;
     Grid g, bf;
     uint64_t st = 4242;
     uint32_t hint = UINT32_MAX;
     int i, k, nbad = 0, nhint = 0, nbundled = 0, nblocked = 0, nfree = 0, nrays = 0;
-    floor_scene(&b);
-    sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
-    cube_mesh(&b, 0.5, 2.5, 4);
-    CHECK(load(&sc, b.s) == 0);
-    free(b.s);
-    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
-    CHECK(g.surfaces && g.nsub > 0);
+    bundle_scene(&sc, &g, &bf);
     for (i = 0; i < 6000; i++) {
         Ray r[GRID_BUNDLE_MAX];
         double tmax[GRID_BUNDLE_MAX];
@@ -967,6 +974,54 @@ static void test_bundles(void)
     }
     CHECK(nbad == 0 && nhint == 0);
     CHECK(nbundled > 3000 && nblocked > nrays / 10 && nfree > nrays / 10);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
+/* Rays from one point, as a tile's primary rays: where grid_empty_start
+ * lets their walks start, nothing lies before (brute force finds no hit
+ * there), and the nearest hit found from there is brute force's. */
+static void test_empty_start(void)
+{
+    static const double spreads[3] = {0.001, 0.02, 0.3};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 777;
+    int i, k, nbad = 0, nbefore = 0, nskip = 0, nhit = 0, nrays = 0;
+    bundle_scene(&sc, &g, &bf);
+    for (i = 0; i < 3000; i++) {
+        Ray r[GRID_BUNDLE_MAX];
+        double tstart[GRID_BUNDLE_MAX];
+        const int n = 1 + (int)(xorshift(&st) % GRID_BUNDLE_MAX);
+        const double spread = spreads[i % 3];
+        Vec3 eye, aim;
+        switch (i % 4) {
+        case 0: eye = v3(range(&st, -12, 12), range(&st, 0.1, 6), range(&st, -12, 12)); break;
+        case 1: eye = v3(range(&st, -30, 30), range(&st, 10, 30), range(&st, -30, 30)); break;
+        case 2: eye = v3(range(&st, -4, 4), range(&st, 0.05, 0.3), 14); break;
+        default: eye = v3(range(&st, -5, 4), range(&st, 0.5, 3), range(&st, -1, 4)); break;
+        }
+        aim = point_on(&sc, (uint32_t)(xorshift(&st) % sc.ntri), &st);
+        for (k = 0; k < n; k++) {
+            Vec3 t = v3_add(aim, v3(range(&st, -spread, spread), range(&st, -spread, spread),
+                                    range(&st, -spread, spread)));
+            ray_init(&r[k], eye, v3_norm(v3_sub(t, eye)));
+        }
+        grid_empty_start(&g, r, n, tstart);
+        for (k = 0; k < n; k++) {
+            Hit hg, hb;
+            const int fg = grid_nearest_from(&g, &r[k], 0, INFINITY, tstart[k], &hg);
+            const int fb = grid_nearest(&bf, &r[k], 0, INFINITY, &hb);
+            nbad += fg != fb || (fb && (hg.t != hb.t || hg.prim != hb.prim));
+            nbefore += fb && hb.t < tstart[k];
+            nskip += tstart[k] > 0;
+            nhit += fb && tstart[k] > 0;
+            nrays++;
+        }
+    }
+    CHECK(nbad == 0 && nbefore == 0);
+    CHECK(nskip > nrays / 4 && nhit > nrays / 8);
     grid_free(&g);
     grid_free(&bf);
     scene_free(&sc);
@@ -1286,6 +1341,7 @@ int main(void)
     test_grid_vs_brute();
     flat_box();
     test_bundles();
+    test_empty_start();
     test_parallel_build();
     test_ties();
     test_shading();
