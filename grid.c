@@ -969,9 +969,11 @@ single:
 /* The rays from one point cross the same empty top cells before they
  * reach an occupied one: the bundle of their lines goes slab by slab from
  * the point, as the shadow bundles do, until a slab where the cells its
- * lines cover hold something, or are more than GRID_START_CELLS across.
- * Before that slab every ray meets only empty cells, which no primitive's
- * cells (widened by its margin) reach: its walk may start there. */
+ * lines cover hold something they can meet (a cell whose sub-grid's box
+ * they miss there holds nothing for them), or are more than
+ * GRID_START_CELLS across. Before that slab every ray meets only cells
+ * that no primitive's cells (widened by its margin) reach: its walk may
+ * start there. */
 #define GRID_START_CELLS 4
 
 void grid_empty_start(const Grid *g, const Ray *r, int n, double *tstart)
@@ -1020,6 +1022,9 @@ void grid_empty_start(const Grid *g, const Ray *r, int n, double *tstart)
                 idx[u] = iu;
                 c = cell_at(L, idx[0], idx[1], idx[2]);
                 if (g->occupied[c >> 6] >> (c & 63) & 1) {
+                    const int32_t sub = g->cell_sub[c];
+                    /* a sub-grid's box the lines miss there: as if empty */
+                    if (sub >= 0 && bundle_misses(&b, &g->sub[sub], s0, s1)) continue;
                     stop = b.up ? s0 : s1;
                     goto found;
                 }
