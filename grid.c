@@ -966,72 +966,88 @@ single:
     return 0;
 }
 
-/* The rays from one point cross the same empty top cells before they
- * reach an occupied one: the bundle of their lines goes slab by slab from
- * the point, as the shadow bundles do, until a slab where the cells its
- * lines cover hold something they can meet (a cell whose sub-grid's box
- * they miss there holds nothing for them), or are more than
- * GRID_START_CELLS across. Before that slab every ray meets only cells
- * that no primitive's cells (widened by its margin) reach: its walk may
- * start there. */
+/* The rays from one point cross the same empty cells before they reach
+ * an occupied one: the bundle of their lines goes slab by slab from the
+ * point, as the shadow bundles do, until a slab where the cells its lines
+ * cover hold something, or are more than GRID_START_CELLS across; a top
+ * cell with a sub-grid holds something from the first such slab of the
+ * sub-grid, walked the same way (never, where its box is missed). Before
+ * that slab every ray meets only cells that no primitive's cells (widened
+ * by its margin) reach: its walk may start there. */
 #define GRID_START_CELLS 4
 
-void grid_empty_start(const Grid *g, const Ray *r, int n, double *tstart)
+/* Where along a the first slab of L within [alo, ahi] begins (on the
+ * way the bundle goes) whose cells under its lines hold something they
+ * can meet, or are too many; +-INFINITY (past ahi, alo) when none does.
+ * On the top level (SUBS) a cell with a sub-grid counts from its own
+ * first such slab there. */
+static double first_slab(const Grid *g, const Bundle *b, const GridLevel *L, double alo,
+                         double ahi, int subs)
 {
-    const GridLevel *L = &g->top;
-    Bundle b;
-    double alo, ahi, stop, oa;
-    int i, ia, i0, i1, a, u, v, idx[3];
-    for (i = 0; i < n; i++) tstart[i] = 0;
-    for (i = 1; i < n; i++)
-        if (r[i].o.x != r[0].o.x || r[i].o.y != r[0].o.y || r[i].o.z != r[0].o.z) return;
-    if (!bundle_lines(g, &b, r, n, r[0].o)) return;
-    a = b.a;
-    u = b.u;
-    v = b.v;
-    oa = coord(r[0].o, a);
-    alo = b.up ? (oa > L->lo[a] ? oa : L->lo[a]) : L->lo[a];
-    ahi = b.up ? L->hi[a] : (oa < L->hi[a] ? oa : L->hi[a]);
-    if (!(alo < ahi)) return;
+    const int a = b->a, u = b->u, v = b->v, up = b->up;
+    const double none = up ? INFINITY : -INFINITY;
+    int ia, i0, i1, idx[3];
+    if (alo < L->lo[a]) alo = L->lo[a];
+    if (ahi > L->hi[a]) ahi = L->hi[a];
+    if (!(alo <= ahi)) return none;
     i0 = cell_of(L, a, alo);
     i1 = cell_of(L, a, ahi);
-    /* past the box, if no slab holds anything */
-    stop = b.up ? ahi : alo;
-    for (ia = b.up ? i0 : i1; b.up ? ia <= i1 : ia >= i0; ia += b.up ? 1 : -1) {
+    for (ia = up ? i0 : i1; up ? ia <= i1 : ia >= i0; ia += up ? 1 : -1) {
         double s0 = L->lo[a] + ia * L->cell[a], s1 = s0 + L->cell[a], ulo, uhi, vlo, vhi;
+        double best = none;
         int iu, iv, u0, u1, v0, v1;
         if (s0 < alo) s0 = alo;
         if (s1 > ahi) s1 = ahi;
-        bundle_span(&b, u, s0, s1, &ulo, &uhi);
-        bundle_span(&b, v, s0, s1, &vlo, &vhi);
+        bundle_span(b, u, s0, s1, &ulo, &uhi);
+        bundle_span(b, v, s0, s1, &vlo, &vhi);
         /* lines outside the box there meet nothing */
         if (uhi < L->lo[u] || ulo > L->hi[u] || vhi < L->lo[v] || vlo > L->hi[v]) continue;
         u0 = cell_of(L, u, ulo);
         u1 = cell_of(L, u, uhi);
         v0 = cell_of(L, v, vlo);
         v1 = cell_of(L, v, vhi);
-        if (u1 - u0 >= GRID_START_CELLS || v1 - v0 >= GRID_START_CELLS) {
-            stop = b.up ? s0 : s1;
-            break;
-        }
+        if (u1 - u0 >= GRID_START_CELLS || v1 - v0 >= GRID_START_CELLS) return up ? s0 : s1;
         idx[a] = ia;
         for (iv = v0; iv <= v1; iv++) {
             idx[v] = iv;
             for (iu = u0; iu <= u1; iu++) {
                 size_t c;
+                int32_t sub;
+                double f;
                 idx[u] = iu;
                 c = cell_at(L, idx[0], idx[1], idx[2]);
-                if (g->occupied[c >> 6] >> (c & 63) & 1) {
-                    const int32_t sub = g->cell_sub[c];
-                    /* a sub-grid's box the lines miss there: as if empty */
-                    if (sub >= 0 && bundle_misses(&b, &g->sub[sub], s0, s1)) continue;
-                    stop = b.up ? s0 : s1;
-                    goto found;
-                }
+                if (!(g->occupied[c >> 6] >> (c & 63) & 1)) continue;
+                if (!subs || (sub = g->cell_sub[c]) < 0) return up ? s0 : s1;
+                /* a sub-grid's box the lines miss there: as if empty */
+                if (bundle_misses(b, &g->sub[sub], s0, s1)) continue;
+                f = first_slab(g, b, &g->sub[sub], s0 - b->e, s1 + b->e, 0);
+                if (up ? f < best : f > best) best = f;
             }
         }
+        if (best != none) return best;
     }
-found:
+    return none;
+}
+
+void grid_empty_start(const Grid *g, const Ray *r, int n, double *tstart)
+{
+    const GridLevel *L = &g->top;
+    Bundle b;
+    double alo, ahi, stop, oa;
+    int i, a;
+    for (i = 0; i < n; i++) tstart[i] = 0;
+    for (i = 1; i < n; i++)
+        if (r[i].o.x != r[0].o.x || r[i].o.y != r[0].o.y || r[i].o.z != r[0].o.z) return;
+    if (!bundle_lines(g, &b, r, n, r[0].o)) return;
+    a = b.a;
+    oa = coord(r[0].o, a);
+    alo = b.up ? (oa > L->lo[a] ? oa : L->lo[a]) : L->lo[a];
+    ahi = b.up ? L->hi[a] : (oa < L->hi[a] ? oa : L->hi[a]);
+    if (!(alo < ahi)) return;
+    stop = first_slab(g, &b, L, alo, ahi, 1);
+    /* past the box, if no slab holds anything */
+    if (stop == INFINITY) stop = ahi;
+    if (stop == -INFINITY) stop = alo;
     /* short of the slab by the lines' rounding allowance */
     stop += b.up ? -b.e : b.e;
     for (i = 0; i < n; i++) {
