@@ -610,7 +610,7 @@ HOT int query(const Grid *g, const Ray *r, uint32_t hint, Query *q, int any)
 
 int grid_nearest(const Grid *g, const Ray *r, double tmin, double tmax, Hit *h)
 {
-    return grid_nearest_from(g, r, tmin, tmax, 0, h);
+    return grid_nearest_from(g, r, tmin, tmax, tmin, h);
 }
 
 int grid_nearest_from(const Grid *g, const Ray *r, double tmin, double tmax, double tstart, Hit *h)
@@ -794,6 +794,42 @@ static void bundle_sub_rays(const Grid *g, Bundle *b, const GridLevel *S, double
     }
 }
 
+/* The slabs [*i0, *i1] of L across the bundle's axis a that [*alo, *ahi]
+ * meets, the range clamped to L's box; 0 when it misses the box. */
+HOT int slab_range(const Bundle *b, const GridLevel *L, double *alo, double *ahi, int *i0, int *i1)
+{
+    const int a = b->a;
+    if (*alo < L->lo[a]) *alo = L->lo[a];
+    if (*ahi > L->hi[a]) *ahi = L->hi[a];
+    if (!(*alo <= *ahi)) return 0;
+    *i0 = cell_of(L, a, *alo);
+    *i1 = cell_of(L, a, *ahi);
+    return 1;
+}
+
+/* Slab IA of L within [alo, ahi]: its stretch [*s0, *s1] of a, and the
+ * cells C[0] .. C[1] on axis u and C[2] .. C[3] on axis v that the
+ * bundle's lines cover there; 0 when the lines pass outside L's box
+ * there, and meet none of its cells. */
+HOT int slab_cells(const Bundle *b, const GridLevel *L, int ia, double alo, double ahi, double *s0,
+                   double *s1, int c[4])
+{
+    const int a = b->a, u = b->u, v = b->v;
+    double ulo, uhi, vlo, vhi;
+    *s0 = L->lo[a] + ia * L->cell[a];
+    *s1 = *s0 + L->cell[a];
+    if (*s0 < alo) *s0 = alo;
+    if (*s1 > ahi) *s1 = ahi;
+    bundle_span(b, u, *s0, *s1, &ulo, &uhi);
+    bundle_span(b, v, *s0, *s1, &vlo, &vhi);
+    if (uhi < L->lo[u] || ulo > L->hi[u] || vhi < L->lo[v] || vlo > L->hi[v]) return 0;
+    c[0] = cell_of(L, u, ulo);
+    c[1] = cell_of(L, u, uhi);
+    c[2] = cell_of(L, v, vlo);
+    c[3] = cell_of(L, v, vhi);
+    return 1;
+}
+
 /* Level L where a is in [alo, ahi], slab by slab from the rays' origins
  * towards the apex; on the top level (SUBS) a sub-grid the bundle is
  * narrow in is walked the same way, and one it is wide in ray by ray. */
@@ -802,26 +838,15 @@ static void bundle_level(const Grid *g, Bundle *b, const GridLevel *L, double al
 {
     const int a = b->a, u = b->u, v = b->v, up = b->up;
     int i0, i1, ia, idx[3];
-    if (alo < L->lo[a]) alo = L->lo[a];
-    if (ahi > L->hi[a]) ahi = L->hi[a];
-    if (alo > ahi) return;
-    i0 = cell_of(L, a, alo);
-    i1 = cell_of(L, a, ahi);
+    if (!slab_range(b, L, &alo, &ahi, &i0, &i1)) return;
     for (ia = up ? i0 : i1; up ? ia <= i1 : ia >= i0; ia += up ? 1 : -1) {
-        double s0 = L->lo[a] + ia * L->cell[a], s1 = s0 + L->cell[a], ulo, uhi, vlo, vhi;
-        int iu, iv, u0, u1, v0, v1;
-        if (s0 < alo) s0 = alo;
-        if (s1 > ahi) s1 = ahi;
-        bundle_span(b, u, s0, s1, &ulo, &uhi);
-        bundle_span(b, v, s0, s1, &vlo, &vhi);
-        u0 = cell_of(L, u, ulo);
-        u1 = cell_of(L, u, uhi);
-        v0 = cell_of(L, v, vlo);
-        v1 = cell_of(L, v, vhi);
+        double s0, s1;
+        int iu, iv, cs[4];
+        if (!slab_cells(b, L, ia, alo, ahi, &s0, &s1, cs)) continue;
         idx[a] = ia;
-        for (iv = v0; iv <= v1; iv++) {
+        for (iv = cs[2]; iv <= cs[3]; iv++) {
             idx[v] = iv;
-            for (iu = u0; iu <= u1; iu++) {
+            for (iu = cs[0]; iu <= cs[1]; iu++) {
                 size_t c;
                 int32_t sub;
                 idx[u] = iu;
@@ -987,30 +1012,17 @@ static double first_slab(const Grid *g, const Bundle *b, const GridLevel *L, dou
     const int a = b->a, u = b->u, v = b->v, up = b->up;
     const double none = up ? INFINITY : -INFINITY;
     int ia, i0, i1, idx[3];
-    if (alo < L->lo[a]) alo = L->lo[a];
-    if (ahi > L->hi[a]) ahi = L->hi[a];
-    if (!(alo <= ahi)) return none;
-    i0 = cell_of(L, a, alo);
-    i1 = cell_of(L, a, ahi);
+    if (!slab_range(b, L, &alo, &ahi, &i0, &i1)) return none;
     for (ia = up ? i0 : i1; up ? ia <= i1 : ia >= i0; ia += up ? 1 : -1) {
-        double s0 = L->lo[a] + ia * L->cell[a], s1 = s0 + L->cell[a], ulo, uhi, vlo, vhi;
-        double best = none;
-        int iu, iv, u0, u1, v0, v1;
-        if (s0 < alo) s0 = alo;
-        if (s1 > ahi) s1 = ahi;
-        bundle_span(b, u, s0, s1, &ulo, &uhi);
-        bundle_span(b, v, s0, s1, &vlo, &vhi);
+        double s0, s1, best = none;
+        int iu, iv, cs[4];
         /* lines outside the box there meet nothing */
-        if (uhi < L->lo[u] || ulo > L->hi[u] || vhi < L->lo[v] || vlo > L->hi[v]) continue;
-        u0 = cell_of(L, u, ulo);
-        u1 = cell_of(L, u, uhi);
-        v0 = cell_of(L, v, vlo);
-        v1 = cell_of(L, v, vhi);
-        if (u1 - u0 >= GRID_START_CELLS || v1 - v0 >= GRID_START_CELLS) return up ? s0 : s1;
+        if (!slab_cells(b, L, ia, alo, ahi, &s0, &s1, cs)) continue;
+        if (cs[1] - cs[0] >= GRID_START_CELLS || cs[3] - cs[2] >= GRID_START_CELLS) return up ? s0 : s1;
         idx[a] = ia;
-        for (iv = v0; iv <= v1; iv++) {
+        for (iv = cs[2]; iv <= cs[3]; iv++) {
             idx[v] = iv;
-            for (iu = u0; iu <= u1; iu++) {
+            for (iu = cs[0]; iu <= cs[1]; iu++) {
                 size_t c;
                 int32_t sub;
                 double f;

@@ -82,8 +82,9 @@ int  grid_nearest_from(const Grid *g, const Ray *r, double tmin, double tmax, do
                        Hit *h);
 
 /* For rays R[0 .. n-1] from one point (a tile's primary rays; at most
- * GRID_BUNDLE_MAX), in TSTART[i] a t before which ray i meets nothing in
- * the grid (0 where none is known). */
+ * GRID_BUNDLE_MAX), in TSTART[i] a t >= 0 such that ray i meets nothing
+ * in the grid for t in [0, TSTART[i]) (0 where nothing is known): a start
+ * for queries whose TMIN is 0 or more. */
 void grid_empty_start(const Grid *g, const Ray *r, int n, double *tstart);
 
 /* Some hit with tmin < t < tmax (shadow rays): 1 or 0. */
