@@ -872,8 +872,8 @@ static void bundle_level(const Grid *g, Bundle *b, const GridLevel *L, double al
  * origin, or a grid the bundles do not serve). */
 static int bundle_lines(const Grid *g, Bundle *b, const Ray *r, int n, Vec3 apex)
 {
-    double sum[3] = {0, 0, 0}, mmax = 0, kabs = 0, xabs;
-    int i, k, a, up;
+    double sum[3] = {0, 0, 0}, mmax = 0, kabs, xabs;
+    int i, a, up;
     /* in a grid over a cloud, whose top cells are small, a bundle would
      * make each ray test the primitives of many cells it does not cross */
     if (n < 1 || n > GRID_BUNDLE_MAX || !g->surfaces || g->float_unsafe || g->ncells == 0) return 0;
@@ -897,25 +897,38 @@ static int bundle_lines(const Grid *g, Bundle *b, const Ray *r, int n, Vec3 apex
     b->x[1] = apex.y;
     b->x[2] = apex.z;
     xabs = v3_maxabs(apex);
-    for (k = 0; k < 3; k++) {
-        b->klo[k] = b->clo[k] = INFINITY;
-        b->khi[k] = b->chi[k] = -INFINITY;
-    }
-    for (i = 0; i < n; i++) {
-        const double o[3] = {r[i].o.x, r[i].o.y, r[i].o.z}, d[3] = {r[i].d.x, r[i].d.y, r[i].d.z};
-        /* every ray moves the same way along a, and not too slowly */
-        if (!(up ? d[a] > 0.25 : d[a] < -0.25)) return 0;
-        for (k = 0; k < 3; k++) {
-            double kk, c;
-            if (k == a) continue;
-            kk = d[k] / d[a];
-            c = o[k] - b->x[k] - (o[a] - b->x[a]) * kk;   /* off the apex's line */
-            if (kk < b->klo[k]) b->klo[k] = kk;
-            if (kk > b->khi[k]) b->khi[k] = kk;
-            if (c < b->clo[k]) b->clo[k] = c;
-            if (c > b->chi[k]) b->chi[k] = c;
-            if (fabs(kk) > kabs) kabs = fabs(kk);
+    {
+        /* the slopes by the rays' own 1 / d[a]: as near as d[k] / d[a],
+         * and no division (the allowance below covers either rounding) */
+        const int u = b->u, v = b->v;
+        double kulo = INFINITY, kuhi = -INFINITY, kvlo = INFINITY, kvhi = -INFINITY;
+        double culo = INFINITY, cuhi = -INFINITY, cvlo = INFINITY, cvhi = -INFINITY;
+        for (i = 0; i < n; i++) {
+            const double o[3] = {r[i].o.x, r[i].o.y, r[i].o.z}, d[3] = {r[i].d.x, r[i].d.y, r[i].d.z};
+            const double oa = o[a] - b->x[a];
+            double ku, kv, cu, cv;
+            /* every ray moves the same way along a, and not too slowly */
+            if (!(up ? d[a] > 0.25 : d[a] < -0.25)) return 0;
+            ku = d[u] * r[i].inv[a];
+            kv = d[v] * r[i].inv[a];
+            cu = o[u] - b->x[u] - oa * ku;     /* off the apex's line */
+            cv = o[v] - b->x[v] - oa * kv;
+            kulo = ku < kulo ? ku : kulo;
+            kuhi = ku > kuhi ? ku : kuhi;
+            kvlo = kv < kvlo ? kv : kvlo;
+            kvhi = kv > kvhi ? kv : kvhi;
+            culo = cu < culo ? cu : culo;
+            cuhi = cu > cuhi ? cu : cuhi;
+            cvlo = cv < cvlo ? cv : cvlo;
+            cvhi = cv > cvhi ? cv : cvhi;
         }
+        b->klo[u] = kulo; b->khi[u] = kuhi; b->clo[u] = culo; b->chi[u] = cuhi;
+        b->klo[v] = kvlo; b->khi[v] = kvhi; b->clo[v] = cvlo; b->chi[v] = cvhi;
+        b->klo[a] = b->clo[a] = INFINITY;
+        b->khi[a] = b->chi[a] = -INFINITY;
+        kabs = fabs(kulo) > fabs(kuhi) ? fabs(kulo) : fabs(kuhi);
+        if (fabs(kvlo) > kabs) kabs = fabs(kvlo);
+        if (fabs(kvhi) > kabs) kabs = fabs(kvhi);
     }
     /* the lines' rounding, and the walks' reach beyond each range */
     b->e = ((mmax + g->maxabs) * GRID_ULPS + (mmax + g->maxabs + xabs) * 1e-12) * (2 + kabs);
