@@ -118,7 +118,7 @@ static int refract(Vec3 d, Vec3 n, double eta, Vec3 *out)
 typedef struct Point Point;
 
 static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level,
-                  const uint64_t *shadow, const Point *refl);
+                  const Vec3 *first, const Point *refl);
 
 /* x^e for the Blinn-Phong factor, x in [0, 1]: whole exponents up to 4096
  * (the usual ones) by repeated squaring, a few ulps from pow and several
@@ -182,38 +182,48 @@ static int shadow_ray(const Light *lt, Vec3 po, Ray *ray, double *tmax)
     return 1;
 }
 
+/* §7's term of light LT, reaching a surface of material M along unit L
+ * (squared distance R2, NF . L = NDL; NF its normal facing the viewer,
+ * VIEW the unit direction to the viewer), added to *SUM */
+static void add_light(const Material *m, const Light *lt, Vec3 l, double r2, double ndl, Vec3 nf,
+                      Vec3 view, Vec3 *sum)
+{
+    Vec3 E = v3_scale(v3_load(lt->intensity), 1.0 / (4 * VEC_PI * r2));
+    *sum = v3_add(*sum, v3_scale(v3_mul(v3_load(m->diffuse), E), ndl));
+    if (m->specular_on) {
+        Vec3 hv = v3_norm(v3_add(l, view));
+        double ndh = v3_dot(nf, hv);
+        if (ndh < 0) ndh = 0;
+        if (ndh > 1) ndh = 1;                 /* rounding; pow must not blow up */
+        *sum = v3_add(*sum, v3_scale(v3_mul(v3_load(m->specular), E), spec_pow(ndh, m->spec_exp)));
+    }
+}
+
 /* the direct light of every point light at S, seen along D: §7's sum; PO
  * is S's point moved off the surface along NF, where shadow rays start.
- * BLOCKED, where a tile found the shadows: bit j, light j is blocked, for
- * the first TRACE_BUNDLED lights; the rest are cast here. */
+ * FIRST, where a tile found the shadows of the first TRACE_BUNDLED
+ * lights: the sum of their terms, in order; the rest are cast here. */
 static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 po,
-                                  Vec3 d, Vec3 nf, const uint64_t *blocked)
+                                  Vec3 d, Vec3 nf, const Vec3 *first)
 {
     const Scene *sc = tr->sc;
     Vec3 L = v3(0, 0, 0), view = v3_scale(d, -1);
-    Vec3 kd = v3_load(m->diffuse), ks = v3_load(m->specular);
-    uint32_t j;
-    for (j = 0; j < sc->nlight; j++) {
+    uint32_t j = 0;
+    if (first != NULL) {
+        L = *first;
+        j = TRACE_BUNDLED;
+    }
+    for (; j < sc->nlight; j++) {
         const Light *lt = &sc->light[j];
-        Vec3 l, E;
+        Vec3 l;
         Ray shadow;
         double r2, ndl, tmax;
         if (!light_at(lt, s, nf, &l, &r2, &ndl)) continue;
-        if (blocked != NULL && j < TRACE_BUNDLED) {
-            if (*blocked >> j & 1) continue;
-        } else if (shadow_ray(lt, po, &shadow, &tmax)) {
+        if (shadow_ray(lt, po, &shadow, &tmax)) {
             tr->rays++;
             if (grid_any_hint(tr->g, &shadow, 0, tmax, &tr->hint[j % TRACE_HINTS])) continue;
         }
-        E = v3_scale(v3_load(lt->intensity), 1.0 / (4 * VEC_PI * r2));
-        L = v3_add(L, v3_scale(v3_mul(kd, E), ndl));
-        if (m->specular_on) {
-            Vec3 hv = v3_norm(v3_add(l, view));
-            double ndh = v3_dot(nf, hv);
-            if (ndh < 0) ndh = 0;
-            if (ndh > 1) ndh = 1;                 /* rounding; pow must not blow up */
-            L = v3_add(L, v3_scale(v3_mul(ks, E), spec_pow(ndh, m->spec_exp)));
-        }
+        add_light(m, lt, l, r2, ndl, nf, view, &L);
     }
     return L;
 }
@@ -242,10 +252,10 @@ static Vec3 reflect_dir(Vec3 d, Vec3 nf, double dnf)
 
 static NOINLINE Vec3 shade_found(Tracer *tr, const Point *p, int k, int level);
 
-/* SHADOW and REFL: what a tile found for its primary hit S (or NULL): the
- * shadows of its first lights (direct_light), the hit of its reflection */
+/* FIRST and REFL: what a tile found for its primary hit S (or NULL): the
+ * light of its first lights (direct_light), the hit of its reflection */
 static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level,
-                  const uint64_t *shadow, const Point *refl)
+                  const Vec3 *first, const Point *refl)
 {
     const Scene *sc = tr->sc;
     const Material *m = &sc->mat[s->mat];
@@ -255,7 +265,7 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
     if (lit_side(m, d, s)) {
         Vec3 po = v3_madd(s->p, nf, s->eps);
         L = v3_add(v3_mul(v3_load(m->ambient), v3_load(sc->ambient)),
-                   direct_light(tr, m, s, po, d, nf, shadow));
+                   direct_light(tr, m, s, po, d, nf, first));
         if (k < sc->max_depth && m->reflective) {
             Vec3 c = refl != NULL ? shade_found(tr, refl, k + 1, level + 1)
                                   : trace_ray(tr, po, reflect_dir(d, nf, dnf), k + 1, level + 1);
@@ -331,7 +341,7 @@ struct Point {
     Vec3     po, nf;        /* where its shadow rays start; its normal, facing the ray */
     double   dnf;           /* ray . nf */
     int      hit, lit;      /* a surface to shade; lit by its own point lights */
-    uint64_t shadow;        /* bit j: light j is blocked (j < TRACE_BUNDLED) */
+    Vec3     first;         /* the terms of the lights j < TRACE_BUNDLED not blocked */
 };
 
 /* A tile's pixel: its primary hit, and, where that is a mirror, the hit
@@ -346,14 +356,14 @@ typedef struct Pixel {
 static NOINLINE Vec3 shade_found(Tracer *tr, const Point *p, int k, int level)
 {
     if (!p->hit) return v3_load(tr->sc->background);
-    return shade(tr, &p->ray, &p->s, k, level, &p->shadow, NULL);
+    return shade(tr, &p->ray, &p->s, k, level, &p->first, NULL);
 }
 
 /* P's hit (P->hit, P->ray and P->s set) made ready for its shadow rays */
 static void point_ready(const Scene *sc, Point *p)
 {
     p->lit = p->hit && lit_side(&sc->mat[p->s.mat], p->ray.d, &p->s);
-    p->shadow = 0;
+    p->first = v3(0, 0, 0);
     if (p->lit) {
         p->nf = facing(p->ray.d, &p->s, &p->dnf);
         p->po = v3_madd(p->s.p, p->nf, p->s.eps);
@@ -361,27 +371,35 @@ static void point_ready(const Scene *sc, Point *p)
 }
 
 /* The shadow rays to light J of the tile's lit points of one kind (AT:
- * primary hits, or their reflections' hits), as one bundle. */
+ * primary hits, or their reflections' hits), as one bundle; the light's
+ * term is added to the first lights' sum of each point it reaches, as
+ * direct_light adds it, light by light in order. */
 static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j, int at)
 {
-    const Light *lt = &tr->sc->light[j];
+    const Scene *sc = tr->sc;
+    const Light *lt = &sc->light[j];
     Ray ray[GRID_BUNDLE_MAX];
-    double tmax[GRID_BUNDLE_MAX];
+    Vec3 l[GRID_BUNDLE_MAX];
+    double tmax[GRID_BUNDLE_MAX], r2[GRID_BUNDLE_MAX], ndl[GRID_BUNDLE_MAX];
     unsigned char blocked[GRID_BUNDLE_MAX];
-    int who[GRID_BUNDLE_MAX], nr = 0, k;
+    int who[GRID_BUNDLE_MAX], rayof[GRID_BUNDLE_MAX], nr = 0, nl = 0, k;
     for (k = 0; k < n; k++) {
         const Point *p = &px[k].at[at];
-        Vec3 l;
-        double r2, ndl;
-        if ((at && !px[k].reflects) || !p->lit || !light_at(lt, &p->s, p->nf, &l, &r2, &ndl)) continue;
-        if (!shadow_ray(lt, p->po, &ray[nr], &tmax[nr])) continue;
-        who[nr++] = k;
+        if ((at && !px[k].reflects) || !p->lit || !light_at(lt, &p->s, p->nf, &l[nl], &r2[nl], &ndl[nl]))
+            continue;
+        /* a point at the light has no shadow ray: nothing blocks it */
+        rayof[nl] = shadow_ray(lt, p->po, &ray[nr], &tmax[nr]) ? nr++ : -1;
+        who[nl++] = k;
     }
-    if (nr == 0) return;
-    tr->rays += (uint64_t)nr;
-    grid_any_bundle(tr->g, ray, tmax, nr, v3_load(lt->pos), &tr->hint[j % TRACE_HINTS], blocked);
-    for (k = 0; k < nr; k++)
-        if (blocked[k]) px[who[k]].at[at].shadow |= (uint64_t)1 << j;
+    if (nr > 0) {
+        tr->rays += (uint64_t)nr;
+        grid_any_bundle(tr->g, ray, tmax, nr, v3_load(lt->pos), &tr->hint[j % TRACE_HINTS], blocked);
+    }
+    for (k = 0; k < nl; k++) {
+        Point *p = &px[who[k]].at[at];
+        if (rayof[k] >= 0 && blocked[rayof[k]]) continue;
+        add_light(&sc->mat[p->s.mat], lt, l[k], r2[k], ndl[k], p->nf, v3_scale(p->ray.d, -1), &p->first);
+    }
 }
 
 /* Pixels [x0, x0 + w) of rows [y0, y0 + h): primary hits first, and the
@@ -424,7 +442,7 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
         unsigned char *o = rgb + (size_t)(k / w) * stride + (size_t)(x0 + k % w) * 3;
         const Point *p = &px[k].at[0];
         Vec3 L = v3_load(sc->background);
-        if (p->hit) L = shade(tr, &p->ray, &p->s, 0, 0, &p->shadow, px[k].reflects ? &px[k].at[1] : NULL);
+        if (p->hit) L = shade(tr, &p->ray, &p->s, 0, 0, &p->first, px[k].reflects ? &px[k].at[1] : NULL);
         o[0] = trace_to_byte(L.x);
         o[1] = trace_to_byte(L.y);
         o[2] = trace_to_byte(L.z);
