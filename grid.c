@@ -83,6 +83,12 @@ HOT int negative(double d)
     return d < 0 || (d == 0 && signbit(d));
 }
 
+/* coordinate K of P */
+HOT double coord(Vec3 p, int k)
+{
+    return k == 0 ? p.x : k == 1 ? p.y : p.z;
+}
+
 void ray_init(Ray *r, Vec3 o, Vec3 d)
 {
     const double dd[3] = {d.x, d.y, d.z}, ax = fabs(d.x), ay = fabs(d.y), az = fabs(d.z);
@@ -542,6 +548,32 @@ static int walk_sub_any(const Grid *g, const GridLevel *L, const Ray *r, double 
     return walk_level(g, L, r, ta, tb, q, 0, 1);
 }
 
+/* Where a walk of ray R over [ta, tb] on the top level (clipped to its
+ * box) may end: past the layer along g->layer_axis where it starts, it
+ * meets occupied cells only in the box of those of the layers ahead, so
+ * it ends where it leaves that box, or misses it, by SLACK (the float
+ * tests' hit points lie in the cells of their primitives). */
+HOT double layer_cut(const Grid *g, const Ray *r, double ta, double tb, double slack)
+{
+    const GridLevel *L = &g->top;
+    const int a = g->layer_axis, up = !r->neg[a];
+    const double o = coord(r->o, a), d = coord(r->d, a);
+    const double *box;
+    double t0, t1 = tb;
+    int i;
+    if (d == 0) return tb;
+    i = cell_of(L, a, o + ta * d);
+    /* from the last layer the walk ends at the box's wall anyway */
+    if (up ? i + 1 >= L->n[a] : i == 0) return tb;
+    t0 = (L->lo[a] + (i + up) * L->cell[a] - o) * r->inv[a];     /* the layer's far wall */
+    box = g->layer_box + 12 * (size_t)(up ? i + 1 : i - 1) + (up ? 0 : 6);
+    if (box[0] <= box[3]) {
+        double s0 = t0 - slack;
+        if (clip(box, box + 3, r, &s0, &t1)) t0 = t1;
+    }
+    return t0 + slack < tb ? t0 + slack : tb;
+}
+
 /* For a walk of query Q (range set, shift SHIFT) from a ray whose
  * origin's largest |coordinate| is M: Q's mailbox (holding HINT, tested
  * already) and slack, and in *TA, *TB the walks' range in the tests'
@@ -575,8 +607,9 @@ HOT int query_from(const Grid *g, const Ray *r, double m, uint32_t hint, Query *
     }
     if (g->ncells == 0) return 0;
     query_range(g, m, q->shift, hint, q, &ta, &tb);
-    return (clip(g->top.lo, g->top.hi, r, &ta, &tb) && walk_level(g, &g->top, r, ta, tb, q, 1, any)) ||
-           q->found;
+    if (!clip(g->top.lo, g->top.hi, r, &ta, &tb)) return q->found;
+    if (g->layer_box != NULL) tb = layer_cut(g, r, ta, tb, q->slack);
+    return walk_level(g, &g->top, r, ta, tb, q, 1, any) || q->found;
 }
 
 /* A far origin (GRID_FAR): the tests and the walk start where the line of
@@ -674,12 +707,6 @@ typedef struct Bundle {
     double     e;                   /* rounding allowance, in length */
     uint32_t   mailbox[BUNDLE_MAILBOX];
 } Bundle;
-
-/* coordinate K of P */
-HOT double coord(Vec3 p, int k)
-{
-    return k == 0 ? p.x : k == 1 ? p.y : p.z;
-}
 
 /* ray B->live[j] is blocked by its query's primitive */
 HOT void bundle_block(Bundle *b, int j)
@@ -1868,6 +1895,121 @@ static int build_occupied(Grid *g, int nparts)
     return 0;
 }
 
+/* The layer boxes (Grid.layer_box) along the axis where they cut most:
+ * where the occupied cells past the first layer, or before the last, lie
+ * in a box of at most GRID_LAYER_SHARE of the layers' cross-section (a
+ * scene on a floor much wider than it); none (axis -1) elsewhere. */
+#define GRID_LAYER_SHARE 0.25
+
+/* cell bounds [c0[k], c1[k]] on each axis: none, and grown by [lo, hi] */
+static void bounds_empty(int c0[3], int c1[3])
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        c0[k] = INT32_MAX;
+        c1[k] = -1;
+    }
+}
+
+static void bounds_add(int c0[3], int c1[3], const int lo[3], const int hi[3])
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        if (lo[k] < c0[k]) c0[k] = lo[k];
+        if (hi[k] > c1[k]) c1[k] = hi[k];
+    }
+}
+
+/* the bounds LO[i], HI[i] of the occupied top cells in each layer i
+ * along axis A */
+static void layer_bounds(const Grid *g, int a, int (*lo)[3], int (*hi)[3])
+{
+    const GridLevel *L = &g->top;
+    size_t c;
+    int i, idx[3];
+    for (i = 0; i < L->n[a]; i++) bounds_empty(lo[i], hi[i]);
+    for (c = 0; c < level_cells(L); c++) {
+        if (!(g->occupied[c >> 6] >> (c & 63) & 1)) continue;
+        idx[0] = (int)(c % (size_t)L->n[0]);
+        idx[1] = (int)(c / (size_t)L->n[0] % (size_t)L->n[1]);
+        idx[2] = (int)(c / ((size_t)L->n[0] * (size_t)L->n[1]));
+        bounds_add(lo[idx[a]], hi[idx[a]], idx, idx);
+    }
+}
+
+/* the box of the top cells within bounds [c0, c1], or an empty one */
+static void cell_box(const GridLevel *L, const int c0[3], const int c1[3], double *box)
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        if (c0[0] > c1[0]) {
+            box[k] = INFINITY;
+            box[3 + k] = -INFINITY;
+            continue;
+        }
+        box[k] = L->lo[k] + c0[k] * L->cell[k];
+        box[3 + k] = c1[k] + 1 == L->n[k] ? L->hi[k] : L->lo[k] + (c1[k] + 1) * L->cell[k];
+    }
+}
+
+static int build_layers(Grid *g)
+{
+    const GridLevel *L = &g->top;
+    const int nmax = L->n[0] > L->n[1] ? (L->n[0] > L->n[2] ? L->n[0] : L->n[2])
+                                       : (L->n[1] > L->n[2] ? L->n[1] : L->n[2]);
+    double share = GRID_LAYER_SHARE;
+    int (*lo)[3], (*hi)[3];
+    int best = -1, a, i, k, n, c0[3], c1[3];
+    g->layer_axis = 0;
+    /* a cloud of primitives fills its box: no layer's box would cut */
+    if (!g->surfaces) return 0;
+    lo = mem_alloc((size_t)nmax * sizeof *lo);
+    hi = mem_alloc((size_t)nmax * sizeof *hi);
+    if (lo == NULL || hi == NULL) goto fail;
+    for (a = 0; a < 3; a++) {
+        int side;
+        if (L->n[a] < 3) continue;
+        layer_bounds(g, a, lo, hi);
+        /* the cells past the first layer (side 0), or before the last */
+        for (side = 0; side < 2; side++) {
+            double area = 1;
+            bounds_empty(c0, c1);
+            for (i = 1 - side; i < L->n[a] - side; i++) bounds_add(c0, c1, lo[i], hi[i]);
+            for (k = 0; k < 3; k++)
+                if (k != a) area *= c0[k] > c1[k] ? 0 : (double)(c1[k] - c0[k] + 1) / L->n[k];
+            if (area <= share) {
+                share = area;
+                best = a;
+            }
+        }
+    }
+    if (best >= 0) {
+        n = L->n[best];
+        g->layer_box = mem_alloc((size_t)n * 12 * sizeof *g->layer_box);
+        if (g->layer_box == NULL) goto fail;
+        g->layer_axis = best;
+        layer_bounds(g, best, lo, hi);
+        /* layers >= i, from the last down; then layers <= i */
+        bounds_empty(c0, c1);
+        for (i = n - 1; i >= 0; i--) {
+            bounds_add(c0, c1, lo[i], hi[i]);
+            cell_box(L, c0, c1, g->layer_box + 12 * (size_t)i);
+        }
+        bounds_empty(c0, c1);
+        for (i = 0; i < n; i++) {
+            bounds_add(c0, c1, lo[i], hi[i]);
+            cell_box(L, c0, c1, g->layer_box + 12 * (size_t)i + 6);
+        }
+    }
+    mem_free(lo);
+    mem_free(hi);
+    return 0;
+fail:
+    mem_free(lo);
+    mem_free(hi);
+    return -1;
+}
+
 int grid_build(Grid *g, const Scene *sc, int brute, int threads)
 {
     Part part[PAR_MAX];
@@ -1929,7 +2071,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
     if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
     ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
-         build_occupied(g, nparts) == 0;
+         build_occupied(g, nparts) == 0 && build_layers(g) == 0;
 done:
     for (k = 0; k < PAR_MAX; k++) mem_free(part[k].log.w);
     if (ok) return 0;
@@ -1948,5 +2090,6 @@ void grid_free(Grid *g)
     mem_free(g->cell_start);
     mem_free(g->cell_prims);
     mem_free(g->occupied);
+    mem_free(g->layer_box);
     memset(g, 0, sizeof *g);
 }

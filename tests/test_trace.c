@@ -1027,6 +1027,78 @@ static void test_empty_start(void)
     scene_free(&sc);
 }
 
+/* A floor far wider than the meshed sphere and the sphere on it: past
+ * the floor's layer, the top level's occupied cells lie in the objects'
+ * box, and a walk ends where its ray leaves that box (layer_cut). Rays
+ * from the floor up (most of them miss the box), from above down, from
+ * under the floor, level with the objects and from among them get brute
+ * force's answers, nearest and any. A floor under objects spread over it
+ * gets no layer boxes. */
+static void test_layers(void)
+{
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 31337;
+    int i, nbad = 0, hits = 0, up = 0, uphits = 0;
+    floor_scene(&b);
+    sphere_mesh(&b, v3(0, 1, 0), 0.8, 3);
+    bprintf(&b, "S (1.2 0.35 0.4) 0.35 0\n");
+    CHECK(load(&sc, b.s) == 0);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
+    CHECK(g.surfaces && g.layer_box != NULL && g.layer_axis == 1);
+    for (i = 0; i < 40000; i++) {
+        const uint32_t nprim = sc.ntri + sc.nsph, nfloor = 3200;
+        /* a point of an object, or of anything */
+        const uint32_t pick = i % 3 ? nfloor + (uint32_t)(xorshift(&st) % (nprim - nfloor))
+                                    : (uint32_t)(xorshift(&st) % nprim);
+        Vec3 o, d, p = point_on(&sc, pick, &st);
+        int before = hits;
+        switch (i % 5) {
+        case 0:     /* from just above the floor, up: to an object, or anywhere */
+            o = v3(range(&st, -10, 10), range(&st, 1e-5, 0.01), range(&st, -10, 10));
+            d = i % 2 ? v3_norm(v3_sub(p, o)) : rand_dir(&st);
+            if (d.y < 0) d.y = -d.y;
+            break;
+        case 1:     /* from above, down to a point of a primitive */
+            o = v3(range(&st, -12, 12), range(&st, 0.5, 8), range(&st, -12, 12));
+            d = v3_norm(v3_sub(p, o));
+            break;
+        case 2:     /* from under the floor, up */
+            o = v3(range(&st, -10, 10), range(&st, -3, -0.01), range(&st, -10, 10));
+            d = v3_norm(v3_sub(p, o));
+            break;
+        case 3:     /* level with the objects */
+            o = v3(range(&st, -12, 12), range(&st, 0.02, 1.9), range(&st, -12, 12));
+            d = v3_norm(v3(range(&st, -1, 1), range(&st, -0.05, 0.05), range(&st, -1, 1)));
+            break;
+        default:    /* from among the objects, any way */
+            o = v3(range(&st, -1.5, 1.5), range(&st, 0.01, 2), range(&st, -1.5, 1.5));
+            d = rand_dir(&st);
+            break;
+        }
+        nbad += !same_answers(&g, &bf, o, d, INFINITY, &hits);
+        if (i % 5 == 0) {
+            up++;
+            uphits += hits > before;
+        }
+    }
+    CHECK(nbad == 0);
+    CHECK(hits > 20000 && uphits > up / 4 && uphits < up - up / 4);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+    /* the floor under nine meshed spheres spread over it: their box is
+     * most of the floor's */
+    floor_scene(&b);
+    for (i = 0; i < 9; i++) sphere_mesh(&b, v3(-7 + 7 * (i % 3), 1, -7 + 7 * (i / 3)), 0.8, 2);
+    CHECK(load(&sc, b.s) == 0);
+    free(b.s);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && g.surfaces && g.top.n[1] >= 3 && g.layer_box == NULL);
+    grid_free(&g);
+    scene_free(&sc);
+}
+
 /* ------------------------------------------------------------------ */
 /* the build on several threads                                        */
 
@@ -1342,6 +1414,7 @@ int main(void)
     flat_box();
     test_bundles();
     test_empty_start();
+    test_layers();
     test_parallel_build();
     test_ties();
     test_shading();
