@@ -1448,15 +1448,24 @@ static uint64_t place(const Grid *g, const GridLevel *L, uint32_t p, uint32_t *s
     return placed;
 }
 
+/* Spheres are solids, scattered through space: a scene of which they make
+ * GRID_SPHERE_SHARE or more fills space. (A city of 15,000 boxes under
+ * 120,000 spheres, multicam, touches a third of such a sample's cells; in
+ * a grid for a cloud its render takes 7 % fewer instructions and 16 to
+ * 24 % less time. The other bench scenes hold 40 spheres at most.) */
+#define GRID_SPHERE_SHARE 0.25
+
 /* 1 when the primitives form surfaces rather than fill space (see the top of
  * the file): in a grid of one cell per primitive over a sample of them,
- * fewer than half the cells are touched. -1 when out of memory. */
+ * fewer than half the cells are touched, and spheres are fewer than
+ * GRID_SPHERE_SHARE of them. -1 when out of memory. */
 static int looks_like_surfaces(const Grid *g)
 {
     GridLevel L = g->top;
     uint32_t stride = sample_stride(g), p, m = 0;
     size_t c, n, touched = 0;
     unsigned char *hit;
+    if (g->nprim - g->ntri >= GRID_SPHERE_SHARE * g->nprim) return 0;
     for (p = 0; p < g->nprim; p += stride) m++;
     choose_resolution(&L, m, GRID_MAX_AXIS);
     L.first = 0;

@@ -1099,6 +1099,33 @@ static void test_layers(void)
     scene_free(&sc);
 }
 
+/* bundle_scene's floor, meshed sphere and cube (3,904 triangles) with
+ * small spheres on the floor: a grid over surfaces while the spheres are
+ * fewer than a quarter of the primitives, over a cloud from a quarter on
+ * (GRID_SPHERE_SHARE) */
+static void test_sphere_share(void)
+{
+    static const int nsph[2] = {1301, 1302};
+    uint64_t st = 99;
+    int k, i;
+    for (k = 0; k < 2; k++) {
+        Buf b = {NULL, 0, 0};
+        Scene sc;
+        Grid g;
+        floor_scene(&b);
+        sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
+        cube_mesh(&b, 0.5, 2.5, 4);
+        for (i = 0; i < nsph[k]; i++)
+            bprintf(&b, "S (%.9g 0.1 %.9g) 0.05 0\n", range(&st, -9.5, 9.5), range(&st, -9.5, 9.5));
+        CHECK(load(&sc, b.s) == 0 && sc.ntri == 3904);
+        free(b.s);
+        CHECK(grid_build(&g, &sc, 0, 1) == 0);
+        CHECK(g.surfaces == (k == 0));
+        grid_free(&g);
+        scene_free(&sc);
+    }
+}
+
 /* ------------------------------------------------------------------ */
 /* the build on several threads                                        */
 
@@ -1415,6 +1442,7 @@ int main(void)
     test_bundles();
     test_empty_start();
     test_layers();
+    test_sphere_share();
     test_parallel_build();
     test_ties();
     test_shading();
