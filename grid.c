@@ -413,6 +413,12 @@ HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q, int any)
     return 0;
 }
 
+/* whether cell C holds primitives */
+HOT int occupied(const Grid *g, size_t c)
+{
+    return g->occupied[c >> 6] >> (c & 63) & 1;
+}
+
 /* cell (x, y, z) of level L */
 HOT size_t cell_at(const GridLevel *L, int x, int y, int z)
 {
@@ -497,7 +503,7 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
     for (;;) {
         /* the nearest wall; the same choice again below picks the axis */
         const double texit = tx < ty ? (tx < tz ? tx : tz) : (ty < tz ? ty : tz);
-        if (g->occupied[cell >> 6] >> (cell & 63) & 1) {
+        if (occupied(g, cell)) {
             int32_t s;
             if (subs && (s = g->cell_sub[cell]) >= 0) {
                 /* t0: where the walk entered this cell. Most rays that
@@ -705,6 +711,7 @@ typedef struct Bundle {
     double     klo[3], khi[3];      /* bounds of d[k] / d[a] (k = u, v) */
     double     clo[3], chi[3];      /* bounds of where the lines cross a = x[a] */
     double     e;                   /* rounding allowance, in length */
+    double     m[GRID_BUNDLE_MAX];  /* each ray's origin's largest |coordinate| */
     uint32_t   mailbox[BUNDLE_MAILBOX];
 } Bundle;
 
@@ -857,28 +864,34 @@ HOT int slab_cells(const Bundle *b, const GridLevel *L, int ia, double alo, doub
     return 1;
 }
 
+/* the cell of L at IA on the bundle's axis a, IU on u and IV on v */
+HOT size_t slab_cell(const Bundle *b, const GridLevel *L, int ia, int iu, int iv)
+{
+    int idx[3];
+    idx[b->a] = ia;
+    idx[b->u] = iu;
+    idx[b->v] = iv;
+    return cell_at(L, idx[0], idx[1], idx[2]);
+}
+
 /* Level L where a is in [alo, ahi], slab by slab from the rays' origins
  * towards the apex; on the top level (SUBS) a sub-grid the bundle is
  * narrow in is walked the same way, and one it is wide in ray by ray. */
 static void bundle_level(const Grid *g, Bundle *b, const GridLevel *L, double alo, double ahi,
                          int subs)
 {
-    const int a = b->a, u = b->u, v = b->v, up = b->up;
-    int i0, i1, ia, idx[3];
+    const int up = b->up;
+    int i0, i1, ia;
     if (!slab_range(b, L, &alo, &ahi, &i0, &i1)) return;
     for (ia = up ? i0 : i1; up ? ia <= i1 : ia >= i0; ia += up ? 1 : -1) {
         double s0, s1;
         int iu, iv, cs[4];
         if (!slab_cells(b, L, ia, alo, ahi, &s0, &s1, cs)) continue;
-        idx[a] = ia;
         for (iv = cs[2]; iv <= cs[3]; iv++) {
-            idx[v] = iv;
             for (iu = cs[0]; iu <= cs[1]; iu++) {
-                size_t c;
+                const size_t c = slab_cell(b, L, ia, iu, iv);
                 int32_t sub;
-                idx[u] = iu;
-                c = cell_at(L, idx[0], idx[1], idx[2]);
-                if (!(g->occupied[c >> 6] >> (c & 63) & 1)) continue;
+                if (!occupied(g, c)) continue;
                 if (subs && (sub = g->cell_sub[c]) >= 0) {
                     const GridLevel *S = &g->sub[sub];
                     if (bundle_misses(b, S, s0, s1)) continue;
@@ -905,7 +918,7 @@ static int bundle_lines(const Grid *g, Bundle *b, const Ray *r, int n, Vec3 apex
      * make each ray test the primitives of many cells it does not cross */
     if (n < 1 || n > GRID_BUNDLE_MAX || !g->surfaces || g->float_unsafe || g->ncells == 0) return 0;
     for (i = 0; i < n; i++) {
-        const double m = v3_maxabs(r[i].o);
+        const double m = b->m[i] = v3_maxabs(r[i].o);
         if (m > GRID_FAR * g->maxabs || m > GRID_FLOAT_MAX) return 0;
         if (m > mmax) mmax = m;
         sum[0] += r[i].d.x;
@@ -951,8 +964,6 @@ static int bundle_lines(const Grid *g, Bundle *b, const Ray *r, int n, Vec3 apex
         }
         b->klo[u] = kulo; b->khi[u] = kuhi; b->clo[u] = culo; b->chi[u] = cuhi;
         b->klo[v] = kvlo; b->khi[v] = kvhi; b->clo[v] = cvlo; b->chi[v] = cvhi;
-        b->klo[a] = b->clo[a] = INFINITY;
-        b->khi[a] = b->chi[a] = -INFINITY;
         kabs = fabs(kulo) > fabs(kuhi) ? fabs(kulo) : fabs(kuhi);
         if (fabs(kvlo) > kabs) kabs = fabs(kvlo);
         if (fabs(kvhi) > kabs) kabs = fabs(kvhi);
@@ -967,7 +978,7 @@ int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3
 {
     Bundle b;
     Query q[GRID_BUNDLE_MAX];
-    double alo = INFINITY, ahi = -INFINITY;
+    double alo = INFINITY, ahi = -INFINITY, far;
     int i, k, a, nblocked;
     if (n < 2 || !bundle_lines(g, &b, r, n, apex)) goto single;
     a = b.a;
@@ -978,7 +989,6 @@ int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3
     b.nlive = 0;
     for (i = 0; i < n; i++) {
         Query *qi = &q[i];
-        const double m = v3_maxabs(r[i].o);
         double ta, tb, e0, e1;
         /* grid_any's query, as query_from starts it: the bundles take no
          * far origin (no shift) and no wide tests */
@@ -990,7 +1000,7 @@ int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3
         qi->found = 0;
         blocked[i] = *hint < g->nprim && take(g, &r[i], *hint, qi, 1);
         if (blocked[i]) continue;
-        query_range(g, m, 0, *hint, qi, &ta, &tb);
+        query_range(g, b.m[i], 0, *hint, qi, &ta, &tb);
         if (!clip(g->top.lo, g->top.hi, &r[i], &ta, &tb)) continue;
         b.ta[i] = ta;
         b.tb[i] = tb;
@@ -1004,8 +1014,8 @@ int grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3
     }
     if (b.nlive == 0) goto done;
     /* a bundle wider than a few cells would make each ray test too much */
+    far = fabs(alo - b.x[a]) > fabs(ahi - b.x[a]) ? fabs(alo - b.x[a]) : fabs(ahi - b.x[a]);
     for (k = 0; k < 3; k++) {
-        const double far = fmax(fabs(alo - b.x[a]), fabs(ahi - b.x[a]));
         if (k == a) continue;
         if (b.chi[k] - b.clo[k] + far * (b.khi[k] - b.klo[k]) > GRID_BUNDLE_CELLS * g->top.cell[k])
             goto single;
@@ -1049,9 +1059,9 @@ single:
 static double first_slab(const Grid *g, const Bundle *b, const GridLevel *L, double alo,
                          double ahi, int subs)
 {
-    const int a = b->a, u = b->u, v = b->v, up = b->up;
+    const int up = b->up;
     const double none = up ? INFINITY : -INFINITY;
-    int ia, i0, i1, idx[3];
+    int ia, i0, i1;
     if (!slab_range(b, L, &alo, &ahi, &i0, &i1)) return none;
     for (ia = up ? i0 : i1; up ? ia <= i1 : ia >= i0; ia += up ? 1 : -1) {
         double s0, s1, best = none;
@@ -1059,16 +1069,12 @@ static double first_slab(const Grid *g, const Bundle *b, const GridLevel *L, dou
         /* lines outside the box there meet nothing */
         if (!slab_cells(b, L, ia, alo, ahi, &s0, &s1, cs)) continue;
         if (cs[1] - cs[0] >= GRID_START_CELLS || cs[3] - cs[2] >= GRID_START_CELLS) return up ? s0 : s1;
-        idx[a] = ia;
         for (iv = cs[2]; iv <= cs[3]; iv++) {
-            idx[v] = iv;
             for (iu = cs[0]; iu <= cs[1]; iu++) {
-                size_t c;
+                const size_t c = slab_cell(b, L, ia, iu, iv);
                 int32_t sub;
                 double f;
-                idx[u] = iu;
-                c = cell_at(L, idx[0], idx[1], idx[2]);
-                if (!(g->occupied[c >> 6] >> (c & 63) & 1)) continue;
+                if (!occupied(g, c)) continue;
                 if (!subs || (sub = g->cell_sub[c]) < 0) return up ? s0 : s1;
                 /* a sub-grid's box the lines miss there: as if empty */
                 if (bundle_misses(b, &g->sub[sub], s0, s1)) continue;
@@ -1929,21 +1935,21 @@ static void bounds_add(int c0[3], int c1[3], const int lo[3], const int hi[3])
     }
 }
 
-/* the bounds LO[i], HI[i] of the occupied top cells in each layer i
- * along axis A */
-static void layer_bounds(const Grid *g, int a, int (*lo)[3], int (*hi)[3])
+/* the bounds LO[a][i], HI[a][i] of the occupied top cells in each layer
+ * i along each axis a, in one pass over the cells */
+static void layer_bounds(const Grid *g, int (*lo[3])[3], int (*hi[3])[3])
 {
     const GridLevel *L = &g->top;
-    size_t c;
-    int i, idx[3];
-    for (i = 0; i < L->n[a]; i++) bounds_empty(lo[i], hi[i]);
-    for (c = 0; c < level_cells(L); c++) {
-        if (!(g->occupied[c >> 6] >> (c & 63) & 1)) continue;
-        idx[0] = (int)(c % (size_t)L->n[0]);
-        idx[1] = (int)(c / (size_t)L->n[0] % (size_t)L->n[1]);
-        idx[2] = (int)(c / ((size_t)L->n[0] * (size_t)L->n[1]));
-        bounds_add(lo[idx[a]], hi[idx[a]], idx, idx);
-    }
+    size_t c = 0;
+    int a, i, idx[3];
+    for (a = 0; a < 3; a++)
+        for (i = 0; i < L->n[a]; i++) bounds_empty(lo[a][i], hi[a][i]);
+    for (idx[2] = 0; idx[2] < L->n[2]; idx[2]++)
+        for (idx[1] = 0; idx[1] < L->n[1]; idx[1]++)
+            for (idx[0] = 0; idx[0] < L->n[0]; idx[0]++, c++) {
+                if (!occupied(g, c)) continue;
+                for (a = 0; a < 3; a++) bounds_add(lo[a][idx[a]], hi[a][idx[a]], idx, idx);
+            }
 }
 
 /* the box of the top cells within bounds [c0, c1], or an empty one */
@@ -1964,26 +1970,29 @@ static void cell_box(const GridLevel *L, const int c0[3], const int c1[3], doubl
 static int build_layers(Grid *g)
 {
     const GridLevel *L = &g->top;
-    const int nmax = L->n[0] > L->n[1] ? (L->n[0] > L->n[2] ? L->n[0] : L->n[2])
-                                       : (L->n[1] > L->n[2] ? L->n[1] : L->n[2]);
+    const size_t nall = (size_t)L->n[0] + (size_t)L->n[1] + (size_t)L->n[2];
     double share = GRID_LAYER_SHARE;
-    int (*lo)[3], (*hi)[3];
+    int (*lo[3])[3], (*hi[3])[3];
     int best = -1, a, i, k, n, c0[3], c1[3];
     g->layer_axis = 0;
     /* a cloud of primitives fills its box: no layer's box would cut */
     if (!g->surfaces) return 0;
-    lo = mem_alloc((size_t)nmax * sizeof *lo);
-    hi = mem_alloc((size_t)nmax * sizeof *hi);
-    if (lo == NULL || hi == NULL) goto fail;
+    lo[0] = mem_alloc(nall * sizeof *lo[0]);
+    hi[0] = mem_alloc(nall * sizeof *hi[0]);
+    if (lo[0] == NULL || hi[0] == NULL) goto fail;
+    for (a = 1; a < 3; a++) {
+        lo[a] = lo[a - 1] + L->n[a - 1];
+        hi[a] = hi[a - 1] + L->n[a - 1];
+    }
+    layer_bounds(g, lo, hi);
     for (a = 0; a < 3; a++) {
         int side;
         if (L->n[a] < 3) continue;
-        layer_bounds(g, a, lo, hi);
         /* the cells past the first layer (side 0), or before the last */
         for (side = 0; side < 2; side++) {
             double area = 1;
             bounds_empty(c0, c1);
-            for (i = 1 - side; i < L->n[a] - side; i++) bounds_add(c0, c1, lo[i], hi[i]);
+            for (i = 1 - side; i < L->n[a] - side; i++) bounds_add(c0, c1, lo[a][i], hi[a][i]);
             for (k = 0; k < 3; k++)
                 if (k != a) area *= c0[k] > c1[k] ? 0 : (double)(c1[k] - c0[k] + 1) / L->n[k];
             if (area <= share) {
@@ -1997,25 +2006,24 @@ static int build_layers(Grid *g)
         g->layer_box = mem_alloc((size_t)n * 12 * sizeof *g->layer_box);
         if (g->layer_box == NULL) goto fail;
         g->layer_axis = best;
-        layer_bounds(g, best, lo, hi);
         /* layers >= i, from the last down; then layers <= i */
         bounds_empty(c0, c1);
         for (i = n - 1; i >= 0; i--) {
-            bounds_add(c0, c1, lo[i], hi[i]);
+            bounds_add(c0, c1, lo[best][i], hi[best][i]);
             cell_box(L, c0, c1, g->layer_box + 12 * (size_t)i);
         }
         bounds_empty(c0, c1);
         for (i = 0; i < n; i++) {
-            bounds_add(c0, c1, lo[i], hi[i]);
+            bounds_add(c0, c1, lo[best][i], hi[best][i]);
             cell_box(L, c0, c1, g->layer_box + 12 * (size_t)i + 6);
         }
     }
-    mem_free(lo);
-    mem_free(hi);
+    mem_free(lo[0]);
+    mem_free(hi[0]);
     return 0;
 fail:
-    mem_free(lo);
-    mem_free(hi);
+    mem_free(lo[0]);
+    mem_free(hi[0]);
     return -1;
 }
 
