@@ -318,53 +318,85 @@ HOT int take(const Grid *g, const Ray *r, uint32_t p, Query *q, int any)
  * lane with an edge function of exactly zero goes to tri_test_f, which
  * decides it in double. Then each hit is weighed as take weighs it. N:
  * the lanes in use (1 to 4; the rest repeat lane 0, which is harmless:
- * a primitive weighed twice changes nothing). */
-HOT int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q, int any)
+ * a primitive weighed twice changes nothing). KX, KY, KZ: the ray's axes,
+ * constants in each of the six copies take4 picks from (a coordinate the
+ * ray's axes select then costs nothing). */
+HOT int take4_axes(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q, int any,
+                   const int kx, const int ky, const int kz)
 {
-    const int kx = r->kx, ky = r->ky, kz = r->kz;
     const float *v0 = g->tri_v + 9 * (size_t)id[0];
     const float *v1 = n > 1 ? g->tri_v + 9 * (size_t)id[1] : v0;
     const float *v2 = n > 2 ? g->tri_v + 9 * (size_t)id[2] : v0;
     const float *v3 = n > 3 ? g->tri_v + 9 * (size_t)id[3] : v0;
-#define LANES(k) _mm_set_ps(v3[k], v2[k], v1[k], v0[k])
-    const __m128 ox = _mm_set1_ps(r->of[kx]), oy = _mm_set1_ps(r->of[ky]), oz = _mm_set1_ps(r->of[kz]);
-    const __m128 sx = _mm_set1_ps(r->sx), sy = _mm_set1_ps(r->sy), zero = _mm_setzero_ps();
-    const __m128 az = _mm_sub_ps(LANES(kz), oz), bz = _mm_sub_ps(LANES(3 + kz), oz);
-    const __m128 cz = _mm_sub_ps(LANES(6 + kz), oz);
-    const __m128 ax = _mm_sub_ps(_mm_sub_ps(LANES(kx), ox), _mm_mul_ps(sx, az));
-    const __m128 ay = _mm_sub_ps(_mm_sub_ps(LANES(ky), oy), _mm_mul_ps(sy, az));
-    const __m128 bx = _mm_sub_ps(_mm_sub_ps(LANES(3 + kx), ox), _mm_mul_ps(sx, bz));
-    const __m128 by = _mm_sub_ps(_mm_sub_ps(LANES(3 + ky), oy), _mm_mul_ps(sy, bz));
-    const __m128 cx = _mm_sub_ps(_mm_sub_ps(LANES(6 + kx), ox), _mm_mul_ps(sx, cz));
-    const __m128 cy = _mm_sub_ps(_mm_sub_ps(LANES(6 + ky), oy), _mm_mul_ps(sy, cz));
-#undef LANES
-    const __m128 u = _mm_sub_ps(_mm_mul_ps(cx, by), _mm_mul_ps(cy, bx));
-    const __m128 w = _mm_sub_ps(_mm_mul_ps(bx, ay), _mm_mul_ps(by, ax));
-    const __m128 vv = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
-    const int zmask = _mm_movemask_ps(_mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(u, zero), _mm_cmpeq_ps(vv, zero)),
-                                                _mm_cmpeq_ps(w, zero)));
-    /* signs by comparison, as tri_test_f takes them (not the sign bits) */
-    const int nu = _mm_movemask_ps(_mm_cmplt_ps(u, zero)), nv = _mm_movemask_ps(_mm_cmplt_ps(vv, zero));
-    const int nw = _mm_movemask_ps(_mm_cmplt_ps(w, zero));
-    const __m128 det = _mm_add_ps(_mm_add_ps(u, vv), w);
-    const int dmask = _mm_movemask_ps(_mm_cmpeq_ps(det, zero));
-    /* one sign in all three (no zero), and a determinant */
-    int hits = ~((nu ^ nv) | (nu ^ nw) | zmask | dmask) & ((1 << n) - 1), k;
-    float t[4];
-    if ((hits | (zmask & ((1 << n) - 1))) == 0) return 0;
-    _mm_storeu_ps(t, _mm_div_ps(_mm_mul_ps(_mm_set1_ps(r->sz),
-                                           _mm_add_ps(_mm_add_ps(_mm_mul_ps(u, az), _mm_mul_ps(vv, bz)),
-                                                      _mm_mul_ps(w, cz))),
-                                det));
-    for (k = 0; k < n; k++) {
-        if (zmask >> k & 1) {
-            if (take(g, r, id[k], q, any)) return 1;
-        } else if (hits >> k & 1) {
-            const double tk = t[k] + q->shift;
-            if (in_query(q, tk, any) && keep(g, id[k], tk, q, any)) return 1;
-        }
+    /* each triangle's nine floats as two vectors and one float, turned
+     * into nine vectors of one coordinate of the four: p[3 j + k] holds
+     * coordinate k of vertex j */
+    __m128 p[9];
+    {
+        __m128 r0 = _mm_loadu_ps(v0), r1 = _mm_loadu_ps(v1), r2 = _mm_loadu_ps(v2), r3 = _mm_loadu_ps(v3);
+        __m128 s0 = _mm_loadu_ps(v0 + 4), s1 = _mm_loadu_ps(v1 + 4), s2 = _mm_loadu_ps(v2 + 4);
+        __m128 s3 = _mm_loadu_ps(v3 + 4);
+        const __m128 z01 = _mm_unpacklo_ps(_mm_load_ss(v0 + 8), _mm_load_ss(v1 + 8));
+        const __m128 z23 = _mm_unpacklo_ps(_mm_load_ss(v2 + 8), _mm_load_ss(v3 + 8));
+        _MM_TRANSPOSE4_PS(r0, r1, r2, r3);
+        _MM_TRANSPOSE4_PS(s0, s1, s2, s3);
+        p[0] = r0; p[1] = r1; p[2] = r2; p[3] = r3;
+        p[4] = s0; p[5] = s1; p[6] = s2; p[7] = s3;
+        p[8] = _mm_movelh_ps(z01, z23);
     }
-    return 0;
+    {
+        const __m128 ox = _mm_set1_ps(r->of[kx]), oy = _mm_set1_ps(r->of[ky]), oz = _mm_set1_ps(r->of[kz]);
+        const __m128 sx = _mm_set1_ps(r->sx), sy = _mm_set1_ps(r->sy), zero = _mm_setzero_ps();
+        const __m128 az = _mm_sub_ps(p[kz], oz), bz = _mm_sub_ps(p[3 + kz], oz);
+        const __m128 cz = _mm_sub_ps(p[6 + kz], oz);
+        const __m128 ax = _mm_sub_ps(_mm_sub_ps(p[kx], ox), _mm_mul_ps(sx, az));
+        const __m128 ay = _mm_sub_ps(_mm_sub_ps(p[ky], oy), _mm_mul_ps(sy, az));
+        const __m128 bx = _mm_sub_ps(_mm_sub_ps(p[3 + kx], ox), _mm_mul_ps(sx, bz));
+        const __m128 by = _mm_sub_ps(_mm_sub_ps(p[3 + ky], oy), _mm_mul_ps(sy, bz));
+        const __m128 cx = _mm_sub_ps(_mm_sub_ps(p[6 + kx], ox), _mm_mul_ps(sx, cz));
+        const __m128 cy = _mm_sub_ps(_mm_sub_ps(p[6 + ky], oy), _mm_mul_ps(sy, cz));
+        const __m128 u = _mm_sub_ps(_mm_mul_ps(cx, by), _mm_mul_ps(cy, bx));
+        const __m128 w = _mm_sub_ps(_mm_mul_ps(bx, ay), _mm_mul_ps(by, ax));
+        const __m128 vv = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
+        const int zmask = _mm_movemask_ps(_mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(u, zero), _mm_cmpeq_ps(vv, zero)),
+                                                    _mm_cmpeq_ps(w, zero)));
+        /* signs by comparison, as tri_test_f takes them (not the sign bits) */
+        const int nu = _mm_movemask_ps(_mm_cmplt_ps(u, zero)), nv = _mm_movemask_ps(_mm_cmplt_ps(vv, zero));
+        const int nw = _mm_movemask_ps(_mm_cmplt_ps(w, zero));
+        const __m128 det = _mm_add_ps(_mm_add_ps(u, vv), w);
+        const int dmask = _mm_movemask_ps(_mm_cmpeq_ps(det, zero));
+        /* one sign in all three (no zero), and a determinant */
+        int hits = ~((nu ^ nv) | (nu ^ nw) | zmask | dmask) & ((1 << n) - 1), k;
+        float t[4];
+        if ((hits | (zmask & ((1 << n) - 1))) == 0) return 0;
+        _mm_storeu_ps(t, _mm_div_ps(_mm_mul_ps(_mm_set1_ps(r->sz),
+                                               _mm_add_ps(_mm_add_ps(_mm_mul_ps(u, az), _mm_mul_ps(vv, bz)),
+                                                          _mm_mul_ps(w, cz))),
+                                    det));
+        for (k = 0; k < n; k++) {
+            if (zmask >> k & 1) {
+                if (take(g, r, id[k], q, any)) return 1;
+            } else if (hits >> k & 1) {
+                const double tk = t[k] + q->shift;
+                if (in_query(q, tk, any) && keep(g, id[k], tk, q, any)) return 1;
+            }
+        }
+        return 0;
+    }
+}
+
+/* take4_axes for the ray's axes: kz, and kx, ky as ray_init orders them */
+HOT int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q, int any)
+{
+    const int swapped = r->kx != (r->kz == 2 ? 0 : r->kz + 1);
+    switch (r->kz * 2 + swapped) {
+    case 0: return take4_axes(g, r, id, n, q, any, 1, 2, 0);
+    case 1: return take4_axes(g, r, id, n, q, any, 2, 1, 0);
+    case 2: return take4_axes(g, r, id, n, q, any, 2, 0, 1);
+    case 3: return take4_axes(g, r, id, n, q, any, 0, 2, 1);
+    case 4: return take4_axes(g, r, id, n, q, any, 0, 1, 2);
+    default: return take4_axes(g, r, id, n, q, any, 1, 0, 2);
+    }
 }
 
 /* take4 made once for each kind of query, each with the kind fixed */
