@@ -34,17 +34,19 @@
  * sub-grid in each top cell of more than 16.
  * Primitives that form surfaces leave most cells of such a grid empty and
  * crowd the rest, and get a coarse top level of 8 N^0.6 cells for N
- * primitives with a sub-grid of 4 cells per primitive in every top cell of
- * more than 4: for surfaces of small triangles about N^0.6 top cells with
- * one level of nesting is optimal (Ize, Shirley and Parker, "Grid Creation
- * Strategies for Efficient Ray Tracing", 2007). The constants were found by
- * measuring the bench scenes. */
+ * primitives, with a sub-grid in every top cell of more than 4: for
+ * surfaces of small triangles about N^0.6 top cells with one level of
+ * nesting is optimal (Ize, Shirley and Parker, "Grid Creation Strategies
+ * for Efficient Ray Tracing", 2007). Either way a sub-grid has 2 cells per
+ * primitive of its top cell. The constants were found by measuring the
+ * bench scenes (sub-grids of 4 cells per primitive, before, took no
+ * bench scene less time, and their cells twice the memory). */
 #define GRID_VOLUME_LAMBDA   2.0
 #define GRID_VOLUME_DENSE    16
 #define GRID_SURFACE_LAMBDA  8.0
 #define GRID_SURFACE_EXP     0.6
 #define GRID_SURFACE_DENSE   4
-#define GRID_LAMBDA_SUB      4.0
+#define GRID_LAMBDA_SUB      2.0
 #define GRID_SAMPLE          65536     /* primitives sampled to tell the shape */
 #define GRID_MAX_AXIS   4096
 #define GRID_MAX_CELLS  (1u << 26)
