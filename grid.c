@@ -799,15 +799,36 @@ HOT void bundle_span(const Bundle *b, int k, double s0, double s1, double *lo, d
     *hi = b->x[k] + b->chi[k] + mx + b->e;
 }
 
+/* whether level L is flat across axis K: one cell thick there, and its
+ * box (shrunk to its primitives) a sliver of its cells' size on the other
+ * axes, as a sub-grid over a flat floor or along a wall is */
+#define GRID_FLAT_SHARE 0.125
+HOT int level_flat(const GridLevel *L, int k)
+{
+    const int k1 = k == 0 ? 1 : 0, k2 = k == 2 ? 1 : 2;
+    const double other = L->cell[k1] < L->cell[k2] ? L->cell[k1] : L->cell[k2];
+    return L->n[k] == 1 && L->hi[k] - L->lo[k] <= GRID_FLAT_SHARE * other;
+}
+
 /* whether the bundle's lines where a is in [s0, s1] span at most
- * GRID_BUNDLE_CELLS cells of L across */
+ * GRID_BUNDLE_CELLS cells of L across on axes u and v (as they do on an
+ * axis where L has no more cells than that), or, where L is flat across
+ * one of them, at most GRID_BUNDLE_FLAT cells across the other: a ray of
+ * such a bundle tests the few primitives of a few more cells than its own
+ * walk would, and saves setting the walk up */
+#define GRID_BUNDLE_FLAT 8.0
 HOT int bundle_narrow(const Bundle *b, const GridLevel *L, double s0, double s1)
 {
+    const int u = b->u, v = b->v;
+    const double most = level_flat(L, u) || level_flat(L, v) ? GRID_BUNDLE_FLAT : GRID_BUNDLE_CELLS;
     double lo, hi;
-    bundle_span(b, b->u, s0, s1, &lo, &hi);
-    if (hi - lo > GRID_BUNDLE_CELLS * L->cell[b->u]) return 0;
-    bundle_span(b, b->v, s0, s1, &lo, &hi);
-    return hi - lo <= GRID_BUNDLE_CELLS * L->cell[b->v];
+    if (L->n[u] > most) {
+        bundle_span(b, u, s0, s1, &lo, &hi);
+        if (hi - lo > most * L->cell[u]) return 0;
+    }
+    if (L->n[v] <= most) return 1;
+    bundle_span(b, v, s0, s1, &lo, &hi);
+    return hi - lo <= most * L->cell[v];
 }
 
 /* whether the bundle's lines where a is in [s0, s1] miss the box of L,
