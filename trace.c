@@ -415,6 +415,7 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
     Ray eye[TRACE_TILE_W * TRACE_TILE_H];
     double tstart[TRACE_TILE_W * TRACE_TILE_H];
     int n = w * h, k, nrefl = 0;
+    if (n <= 0) return;
     /* the primary rays pass the empty cells before the scene together */
     for (k = 0; k < n; k++) ray_init(&eye[k], view->e, view_ray(view, x0 + k % w, y0 + k / w));
     grid_empty_start(tr->g, eye, n, tstart);
