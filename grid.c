@@ -387,17 +387,17 @@ HOT int take4_axes(const Grid *g, const Ray *r, const uint32_t *id, int n, Query
     }
 }
 
-/* take4_axes for the ray's axes: kz, and kx, ky as ray_init orders them */
+/* take4_axes for the ray's axes, told apart by kz and kx (ky is the
+ * third) */
 HOT int take4(const Grid *g, const Ray *r, const uint32_t *id, int n, Query *q, int any)
 {
-    const int swapped = r->kx != (r->kz == 2 ? 0 : r->kz + 1);
-    switch (r->kz * 2 + swapped) {
-    case 0: return take4_axes(g, r, id, n, q, any, 1, 2, 0);
-    case 1: return take4_axes(g, r, id, n, q, any, 2, 1, 0);
-    case 2: return take4_axes(g, r, id, n, q, any, 2, 0, 1);
+    switch (3 * r->kz + r->kx) {
+    case 1: return take4_axes(g, r, id, n, q, any, 1, 2, 0);
+    case 2: return take4_axes(g, r, id, n, q, any, 2, 1, 0);
+    case 5: return take4_axes(g, r, id, n, q, any, 2, 0, 1);
     case 3: return take4_axes(g, r, id, n, q, any, 0, 2, 1);
-    case 4: return take4_axes(g, r, id, n, q, any, 0, 1, 2);
-    default: return take4_axes(g, r, id, n, q, any, 1, 0, 2);
+    case 6: return take4_axes(g, r, id, n, q, any, 0, 1, 2);
+    default: return take4_axes(g, r, id, n, q, any, 1, 0, 2);     /* 7 */
     }
 }
 
@@ -2011,12 +2011,14 @@ static void layer_bounds(const Grid *g, int (*lo[3])[3], int (*hi[3])[3])
 static void cell_box(const GridLevel *L, const int c0[3], const int c1[3], double *box)
 {
     int k;
-    for (k = 0; k < 3; k++) {
-        if (c0[0] > c1[0]) {
+    if (c0[0] > c1[0]) {
+        for (k = 0; k < 3; k++) {
             box[k] = INFINITY;
             box[3 + k] = -INFINITY;
-            continue;
         }
+        return;
+    }
+    for (k = 0; k < 3; k++) {
         box[k] = L->lo[k] + c0[k] * L->cell[k];
         box[3 + k] = c1[k] + 1 == L->n[k] ? L->hi[k] : L->lo[k] + (c1[k] + 1) * L->cell[k];
     }
