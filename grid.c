@@ -37,7 +37,12 @@
  * primitives, with a sub-grid in every top cell of more than 4: for
  * surfaces of small triangles about N^0.6 top cells with one level of
  * nesting is optimal (Ize, Shirley and Parker, "Grid Creation Strategies
- * for Efficient Ray Tracing", 2007). Either way a sub-grid has 2 cells per
+ * for Efficient Ray Tracing", 2007). From 32768 primitives on, N^0.8
+ * cells is more: a big mesh on a wide floor (icosphere, teapot_stadium)
+ * lies in a few of the cells the floor sets, and their sub-grids grow
+ * with it (render time at one thread, fastest of 7: icosphere -2.8 %,
+ * teapot_stadium -0.6 %; terrain and multicam level; 2 N^0.8, which
+ * reaches below 32768, -3.9 and -1.6 %). Either way a sub-grid has 2 cells per
  * primitive of its top cell. The constants were found by measuring the
  * bench scenes (sub-grids of 4 cells per primitive, before, took no
  * bench scene less time, and their cells twice the memory). */
@@ -45,6 +50,7 @@
 #define GRID_VOLUME_DENSE    16
 #define GRID_SURFACE_LAMBDA  8.0
 #define GRID_SURFACE_EXP     0.6
+#define GRID_SURFACE_BIG_EXP 0.8      /* 1 N^0.8 where that is more */
 #define GRID_SURFACE_DENSE   4
 #define GRID_LAMBDA_SUB      2.0
 #define GRID_SAMPLE          65536     /* primitives sampled to tell the shape */
@@ -2131,8 +2137,10 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     if (brute) return 0;
     {
         int surface = looks_like_surfaces(g);
+        const double big = pow(g->nprim, GRID_SURFACE_BIG_EXP);
         double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
                                 : GRID_VOLUME_LAMBDA * g->nprim;
+        if (surface && big > target) target = big;
         if (surface < 0) goto done;
         g->surfaces = surface;
         if (!surface && g->nprim >= GRID_SORT_MIN && reorder(g, part, nparts) != 0) goto done;
