@@ -735,7 +735,7 @@ int grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32_
  * meets (or, in one the bundle is narrow in, by the same slabs there):
  * more than its own walk would test, never less, so its answer is
  * grid_any's: any hit in its range is one. */
-#define GRID_BUNDLE_CELLS 2.0       /* widest bundle walked as one, in cells of the level */
+#define GRID_BUNDLE_CELLS 2.0       /* widest bundle across the top level, in its cells */
 #define BUNDLE_MAILBOX    64
 
 typedef struct Bundle {
@@ -805,36 +805,29 @@ HOT void bundle_span(const Bundle *b, int k, double s0, double s1, double *lo, d
     *hi = b->x[k] + b->chi[k] + mx + b->e;
 }
 
-/* whether level L is flat across axis K: one cell thick there, and its
- * box (shrunk to its primitives) a sliver of its cells' size on the other
- * axes, as a sub-grid over a flat floor or along a wall is */
-#define GRID_FLAT_SHARE 0.125
-HOT int level_flat(const GridLevel *L, int k)
-{
-    const int k1 = k == 0 ? 1 : 0, k2 = k == 2 ? 1 : 2;
-    const double other = L->cell[k1] < L->cell[k2] ? L->cell[k1] : L->cell[k2];
-    return L->n[k] == 1 && L->hi[k] - L->lo[k] <= GRID_FLAT_SHARE * other;
-}
-
-/* whether the bundle's lines where a is in [s0, s1] span at most
- * GRID_BUNDLE_CELLS cells of L across on axes u and v (as they do on an
- * axis where L has no more cells than that), or, where L is flat across
- * one of them, at most GRID_BUNDLE_FLAT cells across the other: a ray of
- * such a bundle tests the few primitives of a few more cells than its own
- * walk would, and saves setting the walk up */
-#define GRID_BUNDLE_FLAT 8.0
+/* whether a ray of the bundle, where a is in [s0, s1], meets few enough
+ * cells of L in each slab for the bundle to cross L as one: the cells the
+ * lines cover across u and across v (at most L's count on each, one for a
+ * level one cell thick there, as over a floor), multiplied, at most
+ * GRID_BUNDLE_SLAB. Such a ray tests the primitives of a few more cells
+ * than its own walk would, and saves setting the walk up. The budget
+ * takes 4 x 4 cells, or 16 across a flat sub-grid, 8 across one 2 cells
+ * thick. (Render time at one thread, against a bound of 2 cells on each
+ * axis and 8 across a sub-grid of one cell thinner than an eighth of its
+ * cells, fastest of 3 to 5 alternating runs: lights64 -6 to -7.5 %,
+ * terrain -3.5 %, mirrors -3 %, the rest level; a budget of 25 or more:
+ * lights64 -8 to -9 %, but icosphere +6 to +9 %.) */
+#define GRID_BUNDLE_SLAB 16.0
 HOT int bundle_narrow(const Bundle *b, const GridLevel *L, double s0, double s1)
 {
-    const int u = b->u, v = b->v;
-    const double most = level_flat(L, u) || level_flat(L, v) ? GRID_BUNDLE_FLAT : GRID_BUNDLE_CELLS;
-    double lo, hi;
-    if (L->n[u] > most) {
-        bundle_span(b, u, s0, s1, &lo, &hi);
-        if (hi - lo > most * L->cell[u]) return 0;
-    }
-    if (L->n[v] <= most) return 1;
-    bundle_span(b, v, s0, s1, &lo, &hi);
-    return hi - lo <= most * L->cell[v];
+    double lo, hi, cu, cv;
+    bundle_span(b, b->u, s0, s1, &lo, &hi);
+    cu = (hi - lo) * L->inv_cell[b->u] + 1;
+    if (cu > L->n[b->u]) cu = L->n[b->u];
+    bundle_span(b, b->v, s0, s1, &lo, &hi);
+    cv = (hi - lo) * L->inv_cell[b->v] + 1;
+    if (cv > L->n[b->v]) cv = L->n[b->v];
+    return cu * cv <= GRID_BUNDLE_SLAB;
 }
 
 /* whether the bundle's lines where a is in [s0, s1] miss the box of L,

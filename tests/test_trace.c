@@ -921,17 +921,14 @@ static void bundle_scene(Scene *sc, Grid *g, Grid *bf)
     CHECK(g->surfaces && g->nsub > 0);
 }
 
-/* sub-grids of G one cell thick on axis y and thinner than an eighth of
- * their cells across it: flat ones, over a floor, which bundles as wide
- * as GRID_BUNDLE_FLAT cross as one (grid.c: level_flat) */
-static uint32_t flat_subgrids(const Grid *g)
+/* sub-grids of G one cell thick on axis y, over the floor: a bundle
+ * meets one cell of them across y, so bundles up to GRID_BUNDLE_SLAB
+ * cells wide across the other axis cross them as one (grid.c:
+ * bundle_narrow) */
+static uint32_t thin_subgrids(const Grid *g)
 {
     uint32_t i, n = 0;
-    for (i = 0; i < g->nsub; i++) {
-        const GridLevel *S = &g->sub[i];
-        const double other = S->cell[0] < S->cell[2] ? S->cell[0] : S->cell[2];
-        n += S->n[1] == 1 && S->hi[1] - S->lo[1] <= other / 8;
-    }
+    for (i = 0; i < g->nsub; i++) n += g->sub[i].n[1] == 1;
     return n;
 }
 
@@ -940,7 +937,7 @@ static uint32_t flat_subgrids(const Grid *g)
  * and cube, narrow and wide, to lights above, low beside, under the
  * floor, among the objects and far away; some rays aimed off their light,
  * and hints none, wrong and kept. Most go as bundles, through the floor's
- * flat sub-grids too. */
+ * thin sub-grids too. */
 static void test_bundles(void)
 {
     static const double spreads[3] = {0.002, 0.05, 0.6};
@@ -950,7 +947,7 @@ static void test_bundles(void)
     uint32_t hint = UINT32_MAX;
     int i, k, nbad = 0, nhint = 0, nbundled = 0, nblocked = 0, nfree = 0, nrays = 0;
     bundle_scene(&sc, &g, &bf);
-    CHECK(flat_subgrids(&g) > 0);
+    CHECK(thin_subgrids(&g) > 0);
     for (i = 0; i < 6000; i++) {
         Ray r[GRID_BUNDLE_MAX];
         double tmax[GRID_BUNDLE_MAX];
