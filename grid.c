@@ -41,9 +41,9 @@
  * cells is more: a big mesh on a wide floor (icosphere, teapot_stadium)
  * lies in a few of the cells the floor sets, and their sub-grids grow
  * with it (render time at one thread, fastest of 7: icosphere -2.8 %,
- * teapot_stadium -0.6 %; terrain and multicam level; 2 N^0.8, which
- * reaches below 32768, -3.9 and -1.6 %). Either way a sub-grid has 2 cells per
- * primitive of its top cell. The constants were found by measuring the
+ * teapot_stadium -0.6 %, terrain level, but its build about 10 % longer;
+ * 2 N^0.8, more than 8 N^0.6 from 1024 primitives on, -3.9 and -1.6 %).
+ * Either way a sub-grid has 2 cells per primitive of its top cell. The constants were found by measuring the
  * bench scenes (sub-grids of 4 cells per primitive, before, took no
  * bench scene less time, and their cells twice the memory). */
 #define GRID_VOLUME_LAMBDA   2.0
@@ -814,9 +814,9 @@ HOT void bundle_span(const Bundle *b, int k, double s0, double s1, double *lo, d
  * takes 4 x 4 cells, or 16 across a flat sub-grid, 8 across one 2 cells
  * thick. (Render time at one thread, against a bound of 2 cells on each
  * axis and 8 across a sub-grid of one cell thinner than an eighth of its
- * cells, fastest of 3 to 5 alternating runs: lights64 -6 to -7.5 %,
- * terrain -3.5 %, mirrors -3 %, the rest level; a budget of 25 or more:
- * lights64 -8 to -9 %, but icosphere +6 to +9 %.) */
+ * cells, fastest of 3 to 5 alternating runs: lights64 -7.5 to -11.6 %,
+ * terrain -4 to -7 %, the rest within 1 %; a budget of 25 or more:
+ * lights64 -8 to -12 %, but icosphere +6 to +9 %.) */
 #define GRID_BUNDLE_SLAB 16.0
 HOT int bundle_narrow(const Bundle *b, const GridLevel *L, double s0, double s1)
 {
