@@ -419,8 +419,28 @@ static int take4_any(const Grid *g, const Ray *r, const uint32_t *id, int n, Que
 }
 #endif
 
-/* Test the primitives of CELL; 1 when the query is answered (any) */
-HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q, int any)
+/* whether ray R over [t0, t1] stays on one side of the slab of CELL
+ * (build_slabs), so that none of its primitives can be hit there; asked
+ * of cells of SLAB_MIN primitives or more (of one, the test costs about
+ * what the slab's would) */
+#define SLAB_FLOATS 5
+#define SLAB_MIN    2
+HOT int slab_misses(const Grid *g, const Ray *r, size_t cell, double t0, double t1)
+{
+    const float *s;
+    double a, b, v0, v1;
+    if (g->slab == NULL) return 0;
+    s = g->slab + SLAB_FLOATS * cell;
+    a = s[0] * r->o.x + s[1] * r->o.y + s[2] * r->o.z;
+    b = s[0] * r->d.x + s[1] * r->d.y + s[2] * r->d.z;
+    v0 = a + b * t0;
+    v1 = a + b * t1;
+    return (v0 < s[3] && v1 < s[3]) || (v0 > s[4] && v1 > s[4]);
+}
+
+/* Test the primitives of CELL, which the ray crosses over [t0, t1]; 1
+ * when the query is answered (any) */
+HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q, int any, double t0, double t1)
 {
     const uint32_t *p = g->cell_prims + g->cell_start[cell];
     const uint32_t *end = g->cell_prims + g->cell_start[cell + 1];
@@ -430,6 +450,7 @@ HOT int visit(const Grid *g, const Ray *r, size_t cell, Query *q, int any)
     uint32_t batch[4];
     int n = 0;
 #endif
+    if (end - p >= SLAB_MIN && slab_misses(g, r, cell, t0, t1)) return 0;
     for (; p < end; p++) {
         /* a primitive tested before has been weighed already */
         if (q->mailbox[*p % MAILBOX] == *p) continue;
@@ -553,7 +574,7 @@ HOT int walk_level(const Grid *g, const GridLevel *L, const Ray *r, double ta, d
                 double s0 = t0 - q->slack, s1 = texit + q->slack;
                 if (clip(S->lo, S->hi, r, &s0, &s1) && (any ? walk_sub_any : walk_sub_nearest)(g, S, r, s0, s1, q))
                     return 1;
-            } else if (visit(g, r, cell, q, any)) {
+            } else if (visit(g, r, cell, q, any, t0 - q->slack, texit + q->slack)) {
                 return 1;
             }
             if (!any && q->found) {
@@ -1948,6 +1969,99 @@ static void *part_occupied(void *arg)
     return NULL;
 }
 
+/* The slab of each cell: a unit normal n, the mean of its triangles'
+ * (each turned to agree with the first's), and the range [lo, hi] of n . x
+ * over their vertices, widened by 4 margins and rounded outward to
+ * float. Every point of those triangles lies in it, inside the cell or
+ * not. A walk that finds the ray's part in the cell (widened by the
+ * slack) wholly on one side of it tests none of the cell's primitives: a
+ * hit there would be a point of the slab. Over a surface of small
+ * triangles, the slab is a sliver: a ray grazing the surface, or crossing
+ * a corner of a cell the surface only clips, misses it, as a shadow ray
+ * leaving a curved mesh does from its second or third cell on. A cell
+ * holding a sphere, or whose triangles' normals cancel, gets the whole
+ * space (lo = -inf, hi = inf), as every cell does where the grid's
+ * coordinates leave the float tests' range (no slabs then). */
+#define SLAB_PAD    4.0             /* margins */
+
+static void cell_slab(const Grid *g, size_t c, float *out)
+{
+    const uint32_t *p0 = g->cell_prims + g->cell_start[c], *end = g->cell_prims + g->cell_start[c + 1], *p;
+    double n[3] = {0, 0, 0}, first[3] = {0, 0, 0}, len, lo = INFINITY, hi = -INFINITY;
+    const double pad = SLAB_PAD * margin_of(g);
+    int have = 0, k, j;
+    out[0] = out[1] = out[2] = 0;
+    out[3] = -INFINITY;
+    out[4] = INFINITY;
+    for (p = p0; p < end; p++) {
+        const float *v = g->tri_v + 9 * (size_t)*p;
+        double e1[3], e2[3], m[3], l, s;
+        if (*p >= g->ntri) return;
+        for (k = 0; k < 3; k++) {
+            e1[k] = (double)v[3 + k] - v[k];
+            e2[k] = (double)v[6 + k] - v[k];
+        }
+        m[0] = e1[1] * e2[2] - e1[2] * e2[1];
+        m[1] = e1[2] * e2[0] - e1[0] * e2[2];
+        m[2] = e1[0] * e2[1] - e1[1] * e2[0];
+        l = sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]);
+        if (!(l > 0)) continue;
+        if (!have) {
+            for (k = 0; k < 3; k++) first[k] = m[k];
+            have = 1;
+        }
+        s = m[0] * first[0] + m[1] * first[1] + m[2] * first[2] < 0 ? -1 / l : 1 / l;
+        for (k = 0; k < 3; k++) n[k] += s * m[k];
+    }
+    len = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    if (!(len > 0)) return;
+    for (k = 0; k < 3; k++) out[k] = (float)(n[k] / len);
+    for (p = p0; p < end; p++) {
+        const float *v = g->tri_v + 9 * (size_t)*p;
+        for (j = 0; j < 3; j++) {
+            const double d = (double)out[0] * v[3 * j] + (double)out[1] * v[3 * j + 1] +
+                             (double)out[2] * v[3 * j + 2];
+            if (d < lo) lo = d;
+            if (d > hi) hi = d;
+        }
+    }
+    lo -= pad;
+    hi += pad;
+    out[3] = (float)lo;
+    out[4] = (float)hi;
+    if (out[3] > lo) out[3] = nextafterf(out[3], -INFINITY);
+    if (out[4] < hi) out[4] = nextafterf(out[4], INFINITY);
+}
+
+typedef struct SlabPart {
+    Grid  *g;
+    size_t c0, c1;              /* cells [c0, c1) */
+} SlabPart;
+
+static void *part_slabs(void *arg)
+{
+    SlabPart *pt = arg;
+    size_t c;
+    for (c = pt->c0; c < pt->c1; c++) cell_slab(pt->g, c, pt->g->slab + SLAB_FLOATS * c);
+    return NULL;
+}
+
+static int build_slabs(Grid *g, int nparts)
+{
+    SlabPart part[PAR_MAX];
+    int k;
+    if (!g->surfaces || g->ntri == 0 || g->float_unsafe) return 0;
+    g->slab = mem_alloc(g->ncells * SLAB_FLOATS * sizeof *g->slab);
+    if (g->slab == NULL) return -1;
+    for (k = 0; k < nparts; k++) {
+        part[k].g = g;
+        part[k].c0 = g->ncells * (size_t)k / (size_t)nparts;
+        part[k].c1 = g->ncells * (size_t)(k + 1) / (size_t)nparts;
+    }
+    par_run(part_slabs, part, sizeof *part, nparts);
+    return 0;
+}
+
 static int build_occupied(Grid *g, int nparts)
 {
     OccPart part[PAR_MAX];
@@ -2146,7 +2260,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
     if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
     ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
-         build_occupied(g, nparts) == 0 && build_layers(g) == 0;
+         build_occupied(g, nparts) == 0 && build_slabs(g, nparts) == 0 && build_layers(g) == 0;
 done:
     for (k = 0; k < PAR_MAX; k++) mem_free(part[k].log.w);
     if (ok) return 0;
@@ -2165,6 +2279,7 @@ void grid_free(Grid *g)
     mem_free(g->cell_start);
     mem_free(g->cell_prims);
     mem_free(g->occupied);
+    mem_free(g->slab);
     mem_free(g->layer_box);
     memset(g, 0, sizeof *g);
 }

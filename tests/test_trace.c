@@ -992,6 +992,40 @@ static void test_bundles(void)
     scene_free(&sc);
 }
 
+/* The slabs of a surface grid's cells (grid.c: build_slabs) hold every
+ * vertex of every triangle of their cells, and most cells the floor,
+ * sphere and cube of bundle_scene cross get a thin one, which the walks
+ * can pass without a test. */
+static void test_slabs(void)
+{
+    Scene sc;
+    Grid g, bf;
+    size_t c, nthin = 0, nfull = 0, nbad = 0;
+    bundle_scene(&sc, &g, &bf);
+    CHECK(g.slab != NULL);
+    for (c = 0; g.slab != NULL && c < g.ncells; c++) {
+        const float *s = g.slab + 5 * c;
+        uint32_t i;
+        if (g.cell_start[c] == g.cell_start[c + 1]) continue;
+        for (i = g.cell_start[c]; i < g.cell_start[c + 1]; i++) {
+            const float *v = g.tri_v + 9 * (size_t)g.cell_prims[i];
+            int j;
+            for (j = 0; j < 3; j++) {
+                const double d = (double)s[0] * v[3 * j] + (double)s[1] * v[3 * j + 1] +
+                                 (double)s[2] * v[3 * j + 2];
+                nbad += !(d >= s[3] && d <= s[4]);
+            }
+        }
+        nthin += s[4] - s[3] < 0.01;
+        nfull++;
+    }
+    CHECK(nbad == 0);
+    CHECK(nthin > nfull / 2);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
 /* Rays from one point, as a tile's primary rays: where grid_empty_start
  * lets their walks start, nothing lies before (brute force finds no hit
  * there), and the nearest hit found from there is brute force's. */
@@ -1453,6 +1487,7 @@ int main(void)
     test_grid_vs_brute();
     flat_box();
     test_bundles();
+    test_slabs();
     test_empty_start();
     test_layers();
     test_sphere_share();
