@@ -1946,21 +1946,33 @@ out:
     return rc;
 }
 
+/* A part's run of the N items (words, cells) that N items split into
+ * NPARTS runs, one for each part's thread. */
+typedef struct RunPart {
+    Grid  *g;
+    size_t i0, i1;              /* items [i0, i1) */
+} RunPart;
+
+static void run_parts(RunPart *part, Grid *g, size_t n, int nparts)
+{
+    int k;
+    for (k = 0; k < nparts; k++) {
+        part[k].g = g;
+        part[k].i0 = n * (size_t)k / (size_t)nparts;
+        part[k].i1 = n * (size_t)(k + 1) / (size_t)nparts;
+    }
+}
+
 /* One bit per cell of every level, set where the cell holds primitives:
  * the walks' test of each cell they cross, in an array a 32nd the size of
  * cell_start, so that more of it stays in the caches. Made on the parts'
  * threads, each its own run of whole 64-bit words. */
-typedef struct OccPart {
-    Grid  *g;
-    size_t w0, w1;              /* words [w0, w1) */
-} OccPart;
-
 static void *part_occupied(void *arg)
 {
-    OccPart *pt = arg;
+    RunPart *pt = arg;
     Grid *g = pt->g;
     size_t w;
-    for (w = pt->w0; w < pt->w1; w++) {
+    for (w = pt->i0; w < pt->i1; w++) {
         size_t c0 = 64 * w, c1 = c0 + 64 < g->ncells ? c0 + 64 : g->ncells, c;
         uint64_t bits = 0;
         for (c = c0; c < c1; c++) bits |= (uint64_t)(g->cell_start[c] != g->cell_start[c + 1]) << (c - c0);
@@ -2033,47 +2045,32 @@ static void cell_slab(const Grid *g, size_t c, float *out)
     if (out[4] < hi) out[4] = nextafterf(out[4], INFINITY);
 }
 
-typedef struct SlabPart {
-    Grid  *g;
-    size_t c0, c1;              /* cells [c0, c1) */
-} SlabPart;
-
 static void *part_slabs(void *arg)
 {
-    SlabPart *pt = arg;
+    RunPart *pt = arg;
     size_t c;
-    for (c = pt->c0; c < pt->c1; c++) cell_slab(pt->g, c, pt->g->slab + SLAB_FLOATS * c);
+    for (c = pt->i0; c < pt->i1; c++) cell_slab(pt->g, c, pt->g->slab + SLAB_FLOATS * c);
     return NULL;
 }
 
 static int build_slabs(Grid *g, int nparts)
 {
-    SlabPart part[PAR_MAX];
-    int k;
+    RunPart part[PAR_MAX];
     if (!g->surfaces || g->ntri == 0 || g->float_unsafe) return 0;
     g->slab = mem_alloc(g->ncells * SLAB_FLOATS * sizeof *g->slab);
     if (g->slab == NULL) return -1;
-    for (k = 0; k < nparts; k++) {
-        part[k].g = g;
-        part[k].c0 = g->ncells * (size_t)k / (size_t)nparts;
-        part[k].c1 = g->ncells * (size_t)(k + 1) / (size_t)nparts;
-    }
+    run_parts(part, g, g->ncells, nparts);
     par_run(part_slabs, part, sizeof *part, nparts);
     return 0;
 }
 
 static int build_occupied(Grid *g, int nparts)
 {
-    OccPart part[PAR_MAX];
+    RunPart part[PAR_MAX];
     size_t nwords = (g->ncells + 63) / 64;
-    int k;
     g->occupied = mem_alloc(nwords * sizeof *g->occupied);
     if (g->occupied == NULL) return -1;
-    for (k = 0; k < nparts; k++) {
-        part[k].g = g;
-        part[k].w0 = nwords * (size_t)k / (size_t)nparts;
-        part[k].w1 = nwords * (size_t)(k + 1) / (size_t)nparts;
-    }
+    run_parts(part, g, nwords, nparts);
     par_run(part_occupied, part, sizeof *part, nparts);
     return 0;
 }
