@@ -61,7 +61,7 @@ typedef struct Grid {
     uint32_t  *cell_start;      /* top cells, then each sub-grid's; + 1 */
     uint32_t  *cell_prims;      /* primitive numbers, ascending in each cell */
     uint64_t  *occupied;        /* a bit per cell: it holds primitives */
-    float     *slab;            /* per cell, or NULL: n[3], lo, hi, with lo <= n . x <= hi
+    float     *sheet;           /* per cell, or NULL: n[3], lo, hi, with lo <= n . x <= hi
                                  * for every point x of its triangles (see grid.c) */
     int        layer_axis;      /* the axis of layer_box, where that is not NULL */
     double    *layer_box;       /* per top layer i along it: the box of the occupied top

@@ -992,23 +992,31 @@ static void test_bundles(void)
     scene_free(&sc);
 }
 
-/* The slabs of a surface grid's cells (grid.c: build_slabs) hold every
- * vertex of every triangle of their cells, and most cells the floor,
- * sphere and cube of bundle_scene cross get a thin one, which the walks
- * can pass without a test. */
-static void test_slabs(void)
+/* The sheets of a surface grid's cells (grid.c: build_sheets), over a
+ * floor and a sphere of 32768 triangles (its sub-grids get sheets): they
+ * hold every vertex of every triangle of their cells, most are thin, and
+ * the walks that pass cells by them still give brute force's answers, to
+ * rays from near the sphere, grazing it or not, nearest and any. */
+static void test_sheets(void)
 {
+    Buf b = {NULL, 0, 0};
     Scene sc;
     Grid g, bf;
+    uint64_t st = 99;
     size_t c, nthin = 0, nfull = 0, nbad = 0;
-    bundle_scene(&sc, &g, &bf);
-    CHECK(g.slab != NULL);
-    for (c = 0; g.slab != NULL && c < g.ncells; c++) {
-        const float *s = g.slab + 5 * c;
-        uint32_t i;
-        if (g.cell_start[c] == g.cell_start[c + 1]) continue;
-        for (i = g.cell_start[c]; i < g.cell_start[c + 1]; i++) {
-            const float *v = g.tri_v + 9 * (size_t)g.cell_prims[i];
+    int i, nwrong = 0, nhit = 0;
+    floor_scene(&b);
+    sphere_mesh(&b, v3(0, 1.5, 0), 1.5, 6);
+    CHECK(load(&sc, b.s) == 0);
+    free(b.s);
+    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
+    CHECK(g.surfaces && g.sheet != NULL);
+    for (c = 0; g.sheet != NULL && c < g.ncells; c++) {
+        const float *s = g.sheet + 5 * c;
+        uint32_t k;
+        if (s[0] == 0 && s[1] == 0 && s[2] == 0) continue;     /* none */
+        for (k = g.cell_start[c]; k < g.cell_start[c + 1]; k++) {
+            const float *v = g.tri_v + 9 * (size_t)g.cell_prims[k];
             int j;
             for (j = 0; j < 3; j++) {
                 const double d = (double)s[0] * v[3 * j] + (double)s[1] * v[3 * j + 1] +
@@ -1020,7 +1028,25 @@ static void test_slabs(void)
         nfull++;
     }
     CHECK(nbad == 0);
-    CHECK(nthin > nfull / 2);
+    CHECK(nfull > 1000 && nthin > nfull / 2);
+    for (i = 0; i < 3000; i++) {
+        const Vec3 p = point_on(&sc, (uint32_t)(xorshift(&st) % sc.ntri), &st);
+        const Vec3 o = v3_add(p, v3(range(&st, -0.01, 0.01), range(&st, -0.01, 0.01), range(&st, -0.01, 0.01)));
+        Vec3 d = v3_norm(v3(range(&st, -1, 1), range(&st, -1, 1), range(&st, -1, 1)));
+        Ray r;
+        Hit hg, hb;
+        int fg, fb;
+        /* every other ray nearly along the surface: across the direction to the centre */
+        if (i % 2) d = v3_norm(v3_sub(d, v3_scale(v3_norm(v3_sub(o, v3(0, 1.5, 0))),
+                                                  v3_dot(d, v3_norm(v3_sub(o, v3(0, 1.5, 0)))) * 0.99)));
+        ray_init(&r, o, d);
+        fg = grid_nearest(&g, &r, 1e-6, 1e9, &hg);
+        fb = grid_nearest(&bf, &r, 1e-6, 1e9, &hb);
+        nwrong += fg != fb || (fg && (hg.t != hb.t || hg.prim != hb.prim));
+        nwrong += grid_any(&g, &r, 1e-6, 1e9) != grid_any(&bf, &r, 1e-6, 1e9);
+        nhit += fb;
+    }
+    CHECK(nwrong == 0 && nhit > 1000);
     grid_free(&g);
     grid_free(&bf);
     scene_free(&sc);
@@ -1487,7 +1513,7 @@ int main(void)
     test_grid_vs_brute();
     flat_box();
     test_bundles();
-    test_slabs();
+    test_sheets();
     test_empty_start();
     test_layers();
     test_sphere_share();
