@@ -1996,9 +1996,9 @@ static void *part_occupied(void *arg)
  * SHEET_SUB_MIN references or more get sheets (the others all zero,
  * which no ray misses), and none where the grid's coordinates leave the
  * float tests' range: in the small sub-grids of a height field (terrain)
- * the sheets saved 9 % of the render but doubled the build, in the big
- * ones of a dense mesh they save 13 to 15 % (icosphere, teapot_stadium:
- * render time at one thread, fastest of 4). */
+ * sheets doubled the build for a few percent of the render at most, in
+ * the big ones of a dense mesh they save 13 to 15 % of it (icosphere,
+ * teapot_stadium: render time at one thread, fastest of 4). */
 #define SHEET_PAD    4.0             /* margins */
 #ifndef SHEET_SUB_MIN
 #define SHEET_SUB_MIN 2048          /* references in a sub-grid with sheets */
