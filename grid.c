@@ -2007,40 +2007,38 @@ static void *part_occupied(void *arg)
 static void cell_sheet(const Grid *g, size_t c, float *out)
 {
     const uint32_t *p0 = g->cell_prims + g->cell_start[c], *end = g->cell_prims + g->cell_start[c + 1], *p;
-    double n[3] = {0, 0, 0}, first[3] = {0, 0, 0}, len, lo = INFINITY, hi = -INFINITY;
     const double pad = SHEET_PAD * margin_of(g);
-    int have = 0, k, j;
+    Vec3 n = v3(0, 0, 0), first = v3(0, 0, 0), unit;
+    double len, lo = INFINITY, hi = -INFINITY;
+    int have = 0, j;
     out[0] = out[1] = out[2] = 0;
     out[3] = -INFINITY;
     out[4] = INFINITY;
     for (p = p0; p < end; p++) {
         const float *v = g->tri_v + 9 * (size_t)*p;
-        double e1[3], e2[3], m[3], l, s;
+        Vec3 a, m;
+        double l;
         if (*p >= g->ntri) return;
-        for (k = 0; k < 3; k++) {
-            e1[k] = (double)v[3 + k] - v[k];
-            e2[k] = (double)v[6 + k] - v[k];
-        }
-        m[0] = e1[1] * e2[2] - e1[2] * e2[1];
-        m[1] = e1[2] * e2[0] - e1[0] * e2[2];
-        m[2] = e1[0] * e2[1] - e1[1] * e2[0];
-        l = sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]);
+        a = v3(v[0], v[1], v[2]);
+        m = v3_cross(v3_sub(v3(v[3], v[4], v[5]), a), v3_sub(v3(v[6], v[7], v[8]), a));
+        l = v3_len(m);
         if (!(l > 0)) continue;
         if (!have) {
-            for (k = 0; k < 3; k++) first[k] = m[k];
+            first = m;
             have = 1;
         }
-        s = m[0] * first[0] + m[1] * first[1] + m[2] * first[2] < 0 ? -1 / l : 1 / l;
-        for (k = 0; k < 3; k++) n[k] += s * m[k];
+        n = v3_madd(n, m, v3_dot(m, first) < 0 ? -1 / l : 1 / l);
     }
-    len = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    len = v3_len(n);
     if (!(len > 0)) return;
-    for (k = 0; k < 3; k++) out[k] = (float)(n[k] / len);
+    out[0] = (float)(n.x / len);
+    out[1] = (float)(n.y / len);
+    out[2] = (float)(n.z / len);
+    unit = v3(out[0], out[1], out[2]);
     for (p = p0; p < end; p++) {
         const float *v = g->tri_v + 9 * (size_t)*p;
         for (j = 0; j < 3; j++) {
-            const double d = (double)out[0] * v[3 * j] + (double)out[1] * v[3 * j + 1] +
-                             (double)out[2] * v[3 * j + 2];
+            const double d = v3_dot(unit, v3(v[3 * j], v[3 * j + 1], v[3 * j + 2]));
             if (d < lo) lo = d;
             if (d > hi) hi = d;
         }

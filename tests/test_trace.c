@@ -907,6 +907,14 @@ static void flat_box(void)
     scene_free(&sc);
 }
 
+/* B's scene in *SC (B's text freed), its grid *G and a brute-force one *BF */
+static void load_grids(Buf *b, Scene *sc, Grid *g, Grid *bf)
+{
+    CHECK(load(sc, b->s) == 0);
+    free(b->s);
+    CHECK(grid_build(g, sc, 0, 1) == 0 && grid_build(bf, sc, 1, 1) == 0);
+}
+
 /* a floor, a sphere and a cube of triangles: *SC, its grid *G (over
  * surfaces, with sub-grids) and a brute-force one *BF */
 static void bundle_scene(Scene *sc, Grid *g, Grid *bf)
@@ -915,9 +923,7 @@ static void bundle_scene(Scene *sc, Grid *g, Grid *bf)
     floor_scene(&b);
     sphere_mesh(&b, v3(-3, 1.5, 2), 1.5, 3);
     cube_mesh(&b, 0.5, 2.5, 4);
-    CHECK(load(sc, b.s) == 0);
-    free(b.s);
-    CHECK(grid_build(g, sc, 0, 1) == 0 && grid_build(bf, sc, 1, 1) == 0);
+    load_grids(&b, sc, g, bf);
     CHECK(g->surfaces && g->nsub > 0);
 }
 
@@ -1007,9 +1013,7 @@ static void test_sheets(void)
     int i, nwrong = 0, nhit = 0;
     floor_scene(&b);
     sphere_mesh(&b, v3(0, 1.5, 0), 1.5, 6);
-    CHECK(load(&sc, b.s) == 0);
-    free(b.s);
-    CHECK(grid_build(&g, &sc, 0, 1) == 0 && grid_build(&bf, &sc, 1, 1) == 0);
+    load_grids(&b, &sc, &g, &bf);
     CHECK(g.surfaces && g.sheet != NULL);
     for (c = 0; g.sheet != NULL && c < g.ncells; c++) {
         const float *s = g.sheet + 5 * c;
