@@ -3,8 +3,9 @@ CC      ?= cc
 CFLAGS  ?= -O2
 override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
-OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o par.o
-LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o par.o
+GRIDOBJS = grid_build.o grid_place.o grid_order.o grid_walk.o grid_bundle.o
+OBJS     = raytracer.o scene.o trace.o ppm.o mem.o par.o $(GRIDOBJS)
+LIBOBJS  = scene.o trace.o ppm.o mem.o par.o $(GRIDOBJS)
 TESTS    = tests/test_scene tests/test_trace tests/test_mem
 TOOLS    = tests/ppmdiff
 
@@ -15,14 +16,19 @@ raytracer: $(OBJS)
 
 raytracer.o: raytracer.c grid.h mem.h ppm.h scene.h trace.h vec.h
 scene.o: scene.c mem.h par.h scene.h vec.h
-grid.o: grid.c grid.h mem.h par.h scene.h vec.h
+GRID_H = grid.h scene.h vec.h
+grid_build.o: grid_build.c grid_impl.h kernel.h $(GRID_H) mem.h par.h
+grid_place.o: grid_place.c grid_impl.h kernel.h $(GRID_H) mem.h
+grid_order.o: grid_order.c grid_impl.h kernel.h $(GRID_H) mem.h par.h
+grid_walk.o: grid_walk.c grid_walk.h grid_impl.h kernel.h $(GRID_H)
+grid_bundle.o: grid_bundle.c grid_walk.h grid_impl.h kernel.h $(GRID_H)
 trace.o: trace.c trace.h grid.h scene.h vec.h
 ppm.o: ppm.c ppm.h
 mem.o: mem.c mem.h
 par.o: par.c par.h
 
 # -Wshadow: a test's own nfail or ncheck would hide check.h's counters
-tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h
+tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h grid_impl.h kernel.h
 	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
 
 tests/ppmdiff: tests/ppmdiff.c

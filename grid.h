@@ -31,12 +31,12 @@ typedef struct Hit {
 } Hit;
 
 /* One uniform grid: the top level over all primitives, or the sub-grid of
- * a dense top cell. Its cells are cell_start[first .. first + n0*n1*n2]. */
+ * a dense top cell. Its cells are cell_start[cell0 .. cell0 + n0*n1*n2]. */
 typedef struct GridLevel {
     double   lo[3], hi[3];      /* box */
     double   cell[3], inv_cell[3];
     int      n[3];              /* cells per axis */
-    uint32_t first;
+    uint32_t cell0;             /* its first cell's index */
 } GridLevel;
 
 /* The grid numbers its primitives as the Scene does (triangles, then
@@ -62,7 +62,7 @@ typedef struct Grid {
     uint32_t  *cell_prims;      /* primitive numbers, ascending in each cell */
     uint64_t  *occupied;        /* a bit per cell: it holds primitives */
     float     *sheet;           /* per cell, or NULL: n[3], lo, hi, with lo <= n . x <= hi
-                                 * for every point x of its triangles (see grid.c) */
+                                 * for every point x of its triangles (grid_build.c) */
     int        layer_axis;      /* the axis of layer_box, where that is not NULL */
     double    *layer_box;       /* per top layer i along it: the box of the occupied top
                                  * cells in layers >= i, then of those in layers <= i */

@@ -627,7 +627,7 @@ static int cells_ok(const Grid *g, size_t *refs, size_t *met)
             for (y = 0; y < L->n[1]; y++)
                 for (x = 0; x < L->n[0]; x++) {
                     const int i[3] = {x, y, z};
-                    const size_t cell = L->first + ((size_t)z * L->n[1] + y) * L->n[0] + x;
+                    const size_t cell = L->cell0 + ((size_t)z * L->n[1] + y) * L->n[0] + x;
                     double lo[3], hi[3];
                     for (k = 0; k < 3; k++) {
                         lo[k] = L->lo[k] + i[k] * L->cell[k];
@@ -929,7 +929,7 @@ static void bundle_scene(Scene *sc, Grid *g, Grid *bf)
 
 /* sub-grids of G one cell thick on axis y, over the floor: a bundle
  * meets one cell of them across y, so bundles up to GRID_BUNDLE_SLAB
- * cells wide across the other axis cross them as one (grid.c:
+ * cells wide across the other axis cross them as one (grid_bundle.c:
  * bundle_narrow) */
 static uint32_t thin_subgrids(const Grid *g)
 {
@@ -998,7 +998,7 @@ static void test_bundles(void)
     scene_free(&sc);
 }
 
-/* The sheets of a surface grid's cells (grid.c: build_sheets), over a
+/* The sheets of a surface grid's cells (grid_build.c: build_sheets), over a
  * floor and a sphere of 32768 triangles (its sub-grids get sheets): they
  * hold every vertex of every triangle of their cells, most are thin, and
  * the walks that pass cells by them still give brute force's answers, to

@@ -1,0 +1,784 @@
+/* grid_build.c - the grid's build: its shape, the count and scatter of the
+ * primitives into the top level and the sub-grids, and the structures the
+ * walks skip by (occupied bits, sheets, layer boxes), each beside its
+ * description (SPEC §8). */
+#include "grid_impl.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "mem.h"
+#include "par.h"
+
+
+/* Two shapes of grid, chosen per scene. Primitives that fill space (clouds
+ * of spheres or triangles) get about 2 top cells per primitive, and a
+ * sub-grid in each top cell of more than 16.
+ * Primitives that form surfaces leave most cells of such a grid empty and
+ * crowd the rest, and get a coarse top level of 8 N^0.6 cells for N
+ * primitives, with a sub-grid in every top cell of more than 4: for
+ * surfaces of small triangles about N^0.6 top cells with one level of
+ * nesting is optimal (Ize, Shirley and Parker, "Grid Creation Strategies
+ * for Efficient Ray Tracing", 2007). From 32768 primitives on, N^0.8
+ * cells is more: a big mesh on a wide floor (icosphere, teapot_stadium)
+ * lies in a few of the cells the floor sets, and their sub-grids grow
+ * with it (render time at one thread, fastest of 7: icosphere -2.8 %,
+ * teapot_stadium -0.6 %, terrain level, but its build about 10 % longer;
+ * 2 N^0.8, more than 8 N^0.6 from 1024 primitives on, -3.9 and -1.6 %).
+ * Either way a sub-grid has 2 cells per primitive of its top cell. The constants were found by measuring the
+ * bench scenes (sub-grids of 4 cells per primitive, before, took no
+ * bench scene less time, and their cells twice the memory). */
+#define GRID_VOLUME_LAMBDA   2.0
+#define GRID_VOLUME_DENSE    16
+#define GRID_SURFACE_LAMBDA  8.0
+#define GRID_SURFACE_EXP     0.6
+#define GRID_SURFACE_BIG_EXP 0.8      /* 1 N^0.8 where that is more */
+#define GRID_SURFACE_DENSE   4
+#define GRID_LAMBDA_SUB      2.0
+#define GRID_SAMPLE          65536     /* primitives sampled to tell the shape */
+#define GRID_MAX_AXIS   4096
+#define GRID_MAX_CELLS  (1u << 26)
+#define GRID_SUB_MAX_AXIS 128
+
+/* axis A of L cut into its n[a] cells */
+static void set_cells(GridLevel *lv, int a)
+{
+    lv->cell[a] = (lv->hi[a] - lv->lo[a]) / lv->n[a];
+    lv->inv_cell[a] = lv->cell[a] > 0 ? 1.0 / lv->cell[a] : 0;
+}
+
+/* Cells per axis for about TARGET cells in all, as cubic as the box allows,
+ * at most MAXAXIS per axis; an axis too thin for a cell gets one and the
+ * others share its part. */
+static void choose_resolution(GridLevel *lv, double target, int maxaxis)
+{
+    double ext[3], vol, k;
+    int fixed[3] = {0, 0, 0}, nfree, a, round;
+    for (a = 0; a < 3; a++) {
+        ext[a] = lv->hi[a] - lv->lo[a];
+        lv->n[a] = 1;
+    }
+    for (round = 0; round < 3; round++) {
+        double rest = target;
+        vol = 1;
+        nfree = 0;
+        for (a = 0; a < 3; a++) {
+            if (fixed[a]) rest /= lv->n[a];
+            else {
+                vol *= ext[a];
+                nfree++;
+            }
+        }
+        if (nfree == 0) break;
+        k = pow(rest / vol, 1.0 / nfree);
+        for (a = 0; a < 3; a++) {
+            double n;
+            if (fixed[a]) continue;
+            n = ext[a] * k;
+            if (!(n >= 1)) {             /* also NaN from a zero extent */
+                lv->n[a] = 1;
+                fixed[a] = 1;
+            } else {
+                lv->n[a] = n > maxaxis ? maxaxis : (int)(n + 0.5);
+            }
+        }
+    }
+    for (a = 0; a < 3; a++) {
+        if (lv->n[a] < 1) lv->n[a] = 1;
+        set_cells(lv, a);
+    }
+}
+
+/* every how many primitives one is sampled, for about GRID_SAMPLE */
+static uint32_t sample_stride(const Grid *g)
+{
+    return g->nprim > GRID_SAMPLE ? g->nprim / GRID_SAMPLE : 1;
+}
+
+/* A surface grid's top level in a flat box - a floor or a terrain under
+ * the scene, a stadium lower than it is wide - gets GRID_THIN_FACTOR times
+ * the layers of the cubic choice on each axis with at most 1/GRID_THIN_FACTOR
+ * of the widest's cells: a floor's triangles fill every cell of the bottom
+ * layer, and a ray that comes down to it or leaves it for a light pays in
+ * each of that layer's cells it crosses, fewer in a thinner layer. But a
+ * primitive meets about 1 + e layers where e is its depth in layers, and
+ * where the primitives are deep (a city's walls) the thinner layers only
+ * put them in more cells: an axis is kept where the mean of 1 + e over a
+ * sample would grow by more than GRID_THIN_GROWTH. So is an axis whose
+ * cells are already less than half as deep as the widest (too thin for a
+ * cubic cell). Measured on the bench scenes (render instructions at
+ * 480x270, one thread), three times the vertical layers: teapot_stadium
+ * -14.7 %, lights64 -11.5 %, icosphere -8.7 %, terrain -0.8 %, multicam
+ * +3.3 % (its render time +2 to +9 % in three bench runs; its 1 + e grows
+ * by 44 %, lights64's by 24 %, the others' by 2 to 12 %); twice: -8.7,
+ * -8.8, -9.6, -1.3 and +0.8 %. The rooms of glass_room and mirrors, 2.5 and
+ * 3 times wider than high, keep their cubic cells: with the vertical's 9
+ * and 8 layers tripled (to their widest's 23), their renders took 2 % more
+ * and 2.5 % less time. */
+#define GRID_THIN_FACTOR 3
+#define GRID_THIN_GROWTH 1.3
+
+/* (n[a] never exceeds the widest's count, which choose_resolution keeps
+ * within its bound, so tripling stays within it too) */
+static void thin_axes(const Grid *g, GridLevel *lv)
+{
+    const uint32_t stride = sample_stride(g);
+    double widest = 0, depth[3] = {0, 0, 0};
+    uint32_t p, m = 0;
+    int nmax = 0, a;
+    for (a = 0; a < 3; a++) {
+        if (lv->n[a] > nmax) nmax = lv->n[a];
+        if (lv->cell[a] > widest) widest = lv->cell[a];
+    }
+    for (p = 0; p < g->nprim; p += stride) {
+        double lo[3], hi[3];
+        prim_bounds(g, p, lo, hi);
+        for (a = 0; a < 3; a++) depth[a] += (hi[a] - lo[a]) * lv->inv_cell[a];
+        m++;
+    }
+    for (a = 0; a < 3; a++) {
+        const double e = depth[a] / m;
+        if (GRID_THIN_FACTOR * lv->n[a] > nmax || !(2 * lv->cell[a] >= widest) ||
+            !(1 + GRID_THIN_FACTOR * e <= GRID_THIN_GROWTH * (1 + e)))
+            continue;
+        lv->n[a] *= GRID_THIN_FACTOR;
+        set_cells(lv, a);
+    }
+}
+/* Spheres are solids, scattered through space: a scene of which they make
+ * GRID_SPHERE_SHARE or more fills space. (A city of 15,000 boxes under
+ * 120,000 spheres, multicam, touches a third of such a sample's cells; in
+ * a grid for a cloud its render takes 7 % fewer instructions and 16 to
+ * 24 % less time. The other bench scenes hold 40 spheres at most.) */
+#define GRID_SPHERE_SHARE 0.25
+
+/* 1 when the primitives form surfaces rather than fill space (see the top of
+ * the file): in a grid of one cell per primitive over a sample of them,
+ * fewer than half the cells are touched, and spheres are fewer than
+ * GRID_SPHERE_SHARE of them. -1 when out of memory. */
+static int looks_like_surfaces(const Grid *g)
+{
+    GridLevel lv = g->top;
+    uint32_t stride = sample_stride(g), p, m = 0;
+    size_t c, n, touched = 0;
+    unsigned char *hit;
+    if (g->nprim - g->ntri >= GRID_SPHERE_SHARE * g->nprim) return 0;
+    for (p = 0; p < g->nprim; p += stride) m++;
+    choose_resolution(&lv, m, GRID_MAX_AXIS);
+    lv.cell0 = 0;
+    n = level_cells(&lv);
+    hit = calloc(n, 1);
+    if (hit == NULL) return -1;
+    for (p = 0; p < g->nprim; p += stride) {
+        double lo[3], hi[3];
+        int c0[3], c1[3], x, y, z;
+        prim_bounds(g, p, lo, hi);
+        if (!box_cells(&lv, lo, hi, 0, c0, c1)) continue;
+        for (z = c0[2]; z <= c1[2]; z++)
+            for (y = c0[1]; y <= c1[1]; y++)
+                for (x = c0[0]; x <= c1[0]; x++) hit[cell_at(&lv, x, y, z)] = 1;
+    }
+    for (c = 0; c < n; c++) touched += hit[c];
+    free(hit);
+    return touched * 2 < n;
+}
+#define GRID_BUILD_MIN      16384       /* fewer primitives: one part */
+
+/* the box [lo, hi]: empty, or grown to hold [a - m, b + m] */
+static void box_empty(double lo[3], double hi[3])
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        lo[k] = INFINITY;
+        hi[k] = -INFINITY;
+    }
+}
+
+static void box_add(double lo[3], double hi[3], const double a[3], const double b[3], double m)
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        if (a[k] - m < lo[k]) lo[k] = a[k] - m;
+        if (b[k] + m > hi[k]) hi[k] = b[k] + m;
+    }
+}
+
+static void *part_bounds(void *arg)
+{
+    BuildPart *pt = arg;
+    uint32_t p;
+    box_empty(pt->lo, pt->hi);
+    for (p = pt->p0; p < pt->p1; p++) {
+        double lo[3], hi[3];
+        prim_bounds(pt->g, p, lo, hi);
+        box_add(pt->lo, pt->hi, lo, hi, 0);
+    }
+    return NULL;
+}
+
+/* counts into the part's own array; stops past UINT32_MAX references,
+ * which fails the build */
+static void *part_count_top(void *arg)
+{
+    BuildPart *pt = arg;
+    uint32_t p;
+    pt->refs = 0;
+    for (p = pt->p0; p < pt->p1 && pt->refs <= UINT32_MAX && !pt->log.failed; p++)
+        pt->refs += place_prim(pt->g, &pt->g->top, p, pt->start, NULL, 0, &pt->log);
+    return NULL;
+}
+
+/* backwards, so that each cell's share of the part stays ascending */
+static void *part_scatter_top(void *arg)
+{
+    BuildPart *pt = arg;
+    uint32_t p;
+    for (p = pt->p1; p-- > pt->p0;)
+        place_prim(pt->g, &pt->g->top, p, pt->start, pt->g->cell_prims, 1, &pt->log);
+    return NULL;
+}
+
+/* The references of top cell C, [*p, *end). The top level's end is read
+ * from nrefs: while the sub-grids are made, cell_start[ntop] is the first
+ * sub-grid cell's counter. */
+static void top_refs(const Grid *g, size_t c, size_t ntop, const uint32_t **p, const uint32_t **end)
+{
+    *p = g->cell_prims + g->cell_start[c];
+    *end = g->cell_prims + (c + 1 < ntop ? g->cell_start[c + 1] : g->nrefs);
+}
+
+/* A dense top cell's sub-grid: the cell's box shrunk to its primitives. */
+static void sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *lv)
+{
+    const uint32_t *p, *end;
+    size_t n, rest = c;
+    int idx[3], k;
+    double blo[3], bhi[3];
+    top_refs(g, c, level_cells(top), &p, &end);
+    n = (size_t)(end - p);
+    idx[0] = (int)(rest % (size_t)top->n[0]);
+    rest /= (size_t)top->n[0];
+    idx[1] = (int)(rest % (size_t)top->n[1]);
+    idx[2] = (int)(rest / (size_t)top->n[1]);
+    box_empty(blo, bhi);
+    for (; p < end; p++) {
+        double lo[3], hi[3];
+        prim_bounds(g, *p, lo, hi);
+        box_add(blo, bhi, lo, hi, margin_of(g));
+    }
+    for (k = 0; k < 3; k++) {
+        double clo = top->lo[k] + idx[k] * top->cell[k];
+        double chi = idx[k] + 1 == top->n[k] ? top->hi[k] : clo + top->cell[k];
+        lv->lo[k] = blo[k] > clo ? blo[k] : clo;
+        lv->hi[k] = bhi[k] < chi ? bhi[k] : chi;
+    }
+    choose_resolution(lv, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
+}
+
+static void *part_sub_levels(void *arg)
+{
+    BuildPart *pt = arg;
+    Grid *g = pt->g;
+    size_t c;
+    for (c = pt->c0; c < pt->c1; c++)
+        if (g->cell_sub[c] >= 0) sub_level(g, &g->top, c, &g->sub[g->cell_sub[c]]);
+    return NULL;
+}
+
+
+static void *part_count_subs(void *arg)
+{
+    BuildPart *pt = arg;
+    Grid *g = pt->g;
+    size_t c, ntop = level_cells(&g->top);
+    pt->refs = 0;
+    for (c = pt->c0; c < pt->c1 && pt->refs <= UINT32_MAX && !pt->log.failed; c++) {
+        const uint32_t *p, *end;
+        if (g->cell_sub[c] < 0) continue;
+        for (top_refs(g, c, ntop, &p, &end); p < end; p++)
+            pt->refs += place_prim(g, &g->sub[g->cell_sub[c]], *p, g->cell_start, NULL, 0, &pt->log);
+    }
+    return NULL;
+}
+
+static void *part_scatter_subs(void *arg)
+{
+    BuildPart *pt = arg;
+    Grid *g = pt->g;
+    size_t c, ntop = level_cells(&g->top);
+    /* backwards through the cells too, to read the log from its end */
+    for (c = pt->c1; c-- > pt->c0;) {
+        const uint32_t *p, *q;
+        if (g->cell_sub[c] < 0) continue;
+        for (top_refs(g, c, ntop, &p, &q); q-- > p;)
+            place_prim(g, &g->sub[g->cell_sub[c]], *q, g->cell_start, g->cell_prims, 1, &pt->log);
+    }
+    return NULL;
+}
+
+/* Top cells split into N parts of about equal references. */
+static void split_cells(const Grid *g, BuildPart *part, int n)
+{
+    size_t c = 0;
+    int k;
+    for (k = 0; k < n; k++) {
+        uint64_t want = g->nrefs * (uint64_t)(k + 1) / (uint64_t)n;
+        part[k].c0 = c;
+        if (k + 1 == n) c = g->ncells;
+        else
+            while (c < g->ncells && g->cell_start[c] < want) c++;
+        part[k].c1 = c;
+    }
+}
+
+/* Sub-grids in the top cells holding more than DENSE primitives: their
+ * cells and references are appended to the top level's arrays. */
+static int build_subgrids(Grid *g, BuildPart *part, int nparts, uint32_t dense)
+{
+    size_t ntop = g->ncells, c, i, total_cells = ntop;
+    uint64_t total_refs = g->nrefs;
+    uint32_t *start, *prims;
+    int k;
+    for (c = 0; c < ntop; c++) {
+        g->cell_sub[c] = -1;
+        if (g->cell_start[c + 1] - g->cell_start[c] > dense) g->cell_sub[c] = (int32_t)g->nsub++;
+    }
+    if (g->nsub == 0) return 0;
+    g->sub = mem_alloc(g->nsub * sizeof *g->sub);
+    if (g->sub == NULL) return -1;
+    split_cells(g, part, nparts);
+    par_run(part_sub_levels, part, sizeof *part, nparts);
+    /* the sub-grids' cells follow the top level's, in top-cell order */
+    for (i = 0; i < g->nsub; i++) {
+        g->sub[i].cell0 = (uint32_t)total_cells;
+        total_cells += level_cells(&g->sub[i]);
+        if (total_cells >= UINT32_MAX) return -1;
+    }
+    start = mem_realloc(g->cell_start, (total_cells + 1) * sizeof *start);
+    if (start == NULL) return -1;
+    g->cell_start = start;
+    /* As for the top level: count each sub-grid's cells (after start[ntop],
+     * the top level's end), turn the counts into ends, then scatter each
+     * top cell's list backwards so that each cell stays ascending. */
+    memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);
+    par_run(part_count_subs, part, sizeof *part, nparts);
+    for (k = 0; k < nparts; k++) {
+        if (part[k].log.failed) return -1;
+        total_refs += part[k].refs;
+    }
+    if (total_refs > UINT32_MAX) return -1;
+    for (i = ntop + 1; i < total_cells; i++) start[i] += start[i - 1];
+    start[total_cells] = start[total_cells - 1];
+    prims = mem_realloc(g->cell_prims, (size_t)total_refs * sizeof *prims);
+    if (prims == NULL) return -1;
+    g->cell_prims = prims;
+    par_run(part_scatter_subs, part, sizeof *part, nparts);
+    g->ncells = total_cells;
+    g->nrefs = (size_t)total_refs;
+    return 0;
+}
+
+/* Count every primitive into the top level, part by part, then turn the
+ * counts into each part's cursors: cell c holds part 0's primitives, then
+ * part 1's, and so on, each part's ascending. */
+static int build_top(Grid *g, BuildPart *part, int nparts)
+{
+    uint64_t run = 0;
+    size_t c;
+    int k, rc = -1;
+    part[0].start = g->cell_start;      /* part 0 counts into the grid's own */
+    for (k = 1; k < nparts; k++) {
+        part[k].start = mem_alloc(g->ncells * sizeof *part[k].start);
+        if (part[k].start == NULL) goto out;
+        memset(part[k].start, 0, g->ncells * sizeof *part[k].start);
+    }
+    memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
+    par_run(part_count_top, part, sizeof *part, nparts);
+    for (k = 0; k < nparts; k++) {
+        if (part[k].log.failed) goto out;
+        run += part[k].refs;
+    }
+    if (run > UINT32_MAX) goto out;
+    g->nrefs = (size_t)run;
+    run = 0;
+    for (c = 0; c < g->ncells; c++) {
+        uint32_t pos;
+        for (k = 0; k < nparts; k++) run += part[k].start[c];
+        pos = (uint32_t)run;
+        for (k = nparts; k-- > 0;) {
+            uint32_t n = part[k].start[c];
+            part[k].start[c] = pos;
+            pos -= n;
+        }
+    }
+    g->cell_start[g->ncells] = (uint32_t)run;
+    g->cell_prims = mem_alloc((g->nrefs ? g->nrefs : 1) * sizeof *g->cell_prims);
+    if (g->cell_prims == NULL) goto out;
+    par_run(part_scatter_top, part, sizeof *part, nparts);
+    rc = 0;
+out:
+    for (k = 0; k < nparts; k++) {
+        if (k > 0) mem_free(part[k].start);
+        part[k].start = NULL;
+    }
+    return rc;
+}
+
+/* A part's run of the N items (words, cells) that N items split into
+ * NPARTS runs, one for each part's thread. */
+typedef struct RunPart {
+    Grid  *g;
+    size_t i0, i1;              /* items [i0, i1) */
+} RunPart;
+
+static void run_parts(RunPart *part, Grid *g, size_t n, int nparts)
+{
+    int k;
+    for (k = 0; k < nparts; k++) {
+        part[k].g = g;
+        part[k].i0 = n * (size_t)k / (size_t)nparts;
+        part[k].i1 = n * (size_t)(k + 1) / (size_t)nparts;
+    }
+}
+
+/* One bit per cell of every level, set where the cell holds primitives:
+ * the walks' test of each cell they cross, in an array a 32nd the size of
+ * cell_start, so that more of it stays in the caches. Made on the parts'
+ * threads, each its own run of whole 64-bit words. */
+static void *part_occupied(void *arg)
+{
+    RunPart *pt = arg;
+    Grid *g = pt->g;
+    size_t w;
+    for (w = pt->i0; w < pt->i1; w++) {
+        size_t c0 = 64 * w, c1 = c0 + 64 < g->ncells ? c0 + 64 : g->ncells, c;
+        uint64_t bits = 0;
+        for (c = c0; c < c1; c++) bits |= (uint64_t)(g->cell_start[c] != g->cell_start[c + 1]) << (c - c0);
+        g->occupied[w] = bits;
+    }
+    return NULL;
+}
+
+/* The sheet of each cell: a unit normal n, the mean of its triangles'
+ * (each turned to agree with the first's), and the range [lo, hi] of n . x
+ * over their vertices, widened by 4 margins and rounded outward to
+ * float. Every point of those triangles lies in it, inside the cell or
+ * not. A walk that finds the ray's part in the cell (widened by the
+ * slack) wholly on one side of it tests none of the cell's primitives: a
+ * hit there would be a point of the sheet. Over a surface of small
+ * triangles, the sheet is a sliver: a ray grazing the surface, or crossing
+ * a corner of a cell the surface only clips, misses it, as a shadow ray
+ * leaving a curved mesh does from its second or third cell on. A cell
+ * holding a sphere, or whose triangles' normals cancel, gets the whole
+ * space (lo = -inf, hi = inf). Only the cells of sub-grids of
+ * SHEET_SUB_MIN references or more get sheets (the others all zero,
+ * which no ray misses), and none where the grid's coordinates leave the
+ * float tests' range: in the small sub-grids of a height field (terrain)
+ * sheets doubled the build for a few percent of the render at most, in
+ * the big ones of a dense mesh they save 13 to 15 % of it (icosphere,
+ * teapot_stadium: render time at one thread, fastest of 4). */
+#ifndef SHEET_SUB_MIN
+#define SHEET_SUB_MIN 2048          /* references in a sub-grid with sheets */
+#endif
+
+static void cell_sheet(const Grid *g, size_t c, float *out)
+{
+    const uint32_t *p0 = g->cell_prims + g->cell_start[c], *end = g->cell_prims + g->cell_start[c + 1], *p;
+    const double pad = sheet_pad(g);
+    Vec3 n = v3(0, 0, 0), first = v3(0, 0, 0), unit;
+    double len, lo = INFINITY, hi = -INFINITY;
+    int have = 0, j;
+    out[0] = out[1] = out[2] = 0;
+    out[3] = -INFINITY;
+    out[4] = INFINITY;
+    for (p = p0; p < end; p++) {
+        const float *v = g->tri_v + 9 * (size_t)*p;
+        Vec3 a, m;
+        double l;
+        if (*p >= g->ntri) return;
+        a = v3(v[0], v[1], v[2]);
+        m = v3_cross(v3_sub(v3(v[3], v[4], v[5]), a), v3_sub(v3(v[6], v[7], v[8]), a));
+        l = v3_len(m);
+        if (!(l > 0)) continue;
+        if (!have) {
+            first = m;
+            have = 1;
+        }
+        n = v3_madd(n, m, v3_dot(m, first) < 0 ? -1 / l : 1 / l);
+    }
+    len = v3_len(n);
+    if (!(len > 0)) return;
+    out[0] = (float)(n.x / len);
+    out[1] = (float)(n.y / len);
+    out[2] = (float)(n.z / len);
+    unit = v3(out[0], out[1], out[2]);
+    for (p = p0; p < end; p++) {
+        const float *v = g->tri_v + 9 * (size_t)*p;
+        for (j = 0; j < 3; j++) {
+            const double d = v3_dot(unit, v3(v[3 * j], v[3 * j + 1], v[3 * j + 2]));
+            if (d < lo) lo = d;
+            if (d > hi) hi = d;
+        }
+    }
+    lo -= pad;
+    hi += pad;
+    out[3] = (float)lo;
+    out[4] = (float)hi;
+    if (out[3] > lo) out[3] = nextafterf(out[3], -INFINITY);
+    if (out[4] < hi) out[4] = nextafterf(out[4], INFINITY);
+}
+
+/* the references in sub-grid S's cells */
+static size_t sub_refs(const Grid *g, uint32_t s)
+{
+    const GridLevel *lv = &g->sub[s];
+    return g->cell_start[lv->cell0 + level_cells(lv)] - g->cell_start[lv->cell0];
+}
+
+static void *part_sheets(void *arg)
+{
+    RunPart *pt = arg;
+    Grid *g = pt->g;
+    size_t s, c;
+    for (s = pt->i0; s < pt->i1; s++) {
+        const GridLevel *lv = &g->sub[s];
+        if (sub_refs(g, (uint32_t)s) < SHEET_SUB_MIN) continue;
+        for (c = lv->cell0; c < lv->cell0 + level_cells(lv); c++) cell_sheet(g, c, sheet_at(g, c));
+    }
+    return NULL;
+}
+
+static int build_sheets(Grid *g, int nparts)
+{
+    RunPart part[PAR_MAX];
+    uint32_t s;
+    if (!g->surfaces || g->ntri == 0 || g->float_unsafe) return 0;
+    for (s = 0; s < g->nsub && sub_refs(g, s) < SHEET_SUB_MIN; s++) {}
+    if (s == g->nsub) return 0;
+    g->sheet = mem_alloc(g->ncells * SHEET_FLOATS * sizeof *g->sheet);
+    if (g->sheet == NULL) return -1;
+    /* all zero: n = 0, lo = hi = 0, which no ray's part misses */
+    memset(g->sheet, 0, g->ncells * SHEET_FLOATS * sizeof *g->sheet);
+    run_parts(part, g, g->nsub, nparts);
+    par_run(part_sheets, part, sizeof *part, nparts);
+    return 0;
+}
+
+static int build_occupied(Grid *g, int nparts)
+{
+    RunPart part[PAR_MAX];
+    size_t nwords = (g->ncells + 63) / 64;
+    g->occupied = mem_alloc(nwords * sizeof *g->occupied);
+    if (g->occupied == NULL) return -1;
+    run_parts(part, g, nwords, nparts);
+    par_run(part_occupied, part, sizeof *part, nparts);
+    return 0;
+}
+
+/* The layer boxes (Grid.layer_box) along the axis where they cut most:
+ * where the occupied cells past the first layer, or before the last, lie
+ * in a box of at most GRID_LAYER_SHARE of the layers' cross-section (a
+ * scene on a floor much wider than it); none (axis -1) elsewhere. */
+#define GRID_LAYER_SHARE 0.25
+
+/* cell bounds [c0[k], c1[k]] on each axis: none, and grown by [lo, hi] */
+static void bounds_empty(int c0[3], int c1[3])
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        c0[k] = INT32_MAX;
+        c1[k] = -1;
+    }
+}
+
+static void bounds_add(int c0[3], int c1[3], const int lo[3], const int hi[3])
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        if (lo[k] < c0[k]) c0[k] = lo[k];
+        if (hi[k] > c1[k]) c1[k] = hi[k];
+    }
+}
+
+/* the bounds LO[a][i], HI[a][i] of the occupied top cells in each layer
+ * i along each axis a, in one pass over the cells */
+static void layer_bounds(const Grid *g, int (*lo[3])[3], int (*hi[3])[3])
+{
+    const GridLevel *lv = &g->top;
+    size_t c = 0;
+    int a, i, idx[3];
+    for (a = 0; a < 3; a++)
+        for (i = 0; i < lv->n[a]; i++) bounds_empty(lo[a][i], hi[a][i]);
+    for (idx[2] = 0; idx[2] < lv->n[2]; idx[2]++)
+        for (idx[1] = 0; idx[1] < lv->n[1]; idx[1]++)
+            for (idx[0] = 0; idx[0] < lv->n[0]; idx[0]++, c++) {
+                if (!occupied(g, c)) continue;
+                for (a = 0; a < 3; a++) bounds_add(lo[a][idx[a]], hi[a][idx[a]], idx, idx);
+            }
+}
+
+/* the box of the top cells within bounds [c0, c1], or an empty one */
+static void cell_box(const GridLevel *lv, const int c0[3], const int c1[3], double *box)
+{
+    int k;
+    if (c0[0] > c1[0]) {
+        for (k = 0; k < 3; k++) {
+            box[k] = INFINITY;
+            box[3 + k] = -INFINITY;
+        }
+        return;
+    }
+    for (k = 0; k < 3; k++) {
+        box[k] = lv->lo[k] + c0[k] * lv->cell[k];
+        box[3 + k] = c1[k] + 1 == lv->n[k] ? lv->hi[k] : lv->lo[k] + (c1[k] + 1) * lv->cell[k];
+    }
+}
+
+static int build_layers(Grid *g)
+{
+    const GridLevel *lv = &g->top;
+    const size_t nall = (size_t)lv->n[0] + (size_t)lv->n[1] + (size_t)lv->n[2];
+    double share = GRID_LAYER_SHARE;
+    int (*lo[3])[3], (*hi[3])[3];
+    int best = -1, a, i, k, n, c0[3], c1[3];
+    g->layer_axis = 0;
+    /* a cloud of primitives fills its box: no layer's box would cut */
+    if (!g->surfaces) return 0;
+    lo[0] = mem_alloc(nall * sizeof *lo[0]);
+    hi[0] = mem_alloc(nall * sizeof *hi[0]);
+    if (lo[0] == NULL || hi[0] == NULL) goto fail;
+    for (a = 1; a < 3; a++) {
+        lo[a] = lo[a - 1] + lv->n[a - 1];
+        hi[a] = hi[a - 1] + lv->n[a - 1];
+    }
+    layer_bounds(g, lo, hi);
+    for (a = 0; a < 3; a++) {
+        int side;
+        if (lv->n[a] < 3) continue;
+        /* the cells past the first layer (side 0), or before the last */
+        for (side = 0; side < 2; side++) {
+            double area = 1;
+            bounds_empty(c0, c1);
+            for (i = 1 - side; i < lv->n[a] - side; i++) bounds_add(c0, c1, lo[a][i], hi[a][i]);
+            for (k = 0; k < 3; k++)
+                if (k != a) area *= c0[k] > c1[k] ? 0 : (double)(c1[k] - c0[k] + 1) / lv->n[k];
+            if (area <= share) {
+                share = area;
+                best = a;
+            }
+        }
+    }
+    if (best >= 0) {
+        n = lv->n[best];
+        g->layer_box = mem_alloc((size_t)n * 12 * sizeof *g->layer_box);
+        if (g->layer_box == NULL) goto fail;
+        g->layer_axis = best;
+        /* layers >= i, from the last down; then layers <= i */
+        bounds_empty(c0, c1);
+        for (i = n - 1; i >= 0; i--) {
+            bounds_add(c0, c1, lo[best][i], hi[best][i]);
+            cell_box(lv, c0, c1, layers_box(g, i, 1));
+        }
+        bounds_empty(c0, c1);
+        for (i = 0; i < n; i++) {
+            bounds_add(c0, c1, lo[best][i], hi[best][i]);
+            cell_box(lv, c0, c1, layers_box(g, i, 0));
+        }
+    }
+    mem_free(lo[0]);
+    mem_free(hi[0]);
+    return 0;
+fail:
+    mem_free(lo[0]);
+    mem_free(hi[0]);
+    return -1;
+}
+
+int grid_build(Grid *g, const Scene *sc, int brute, int threads)
+{
+    BuildPart part[PAR_MAX];
+    uint32_t s;
+    uint32_t dense;
+    int k, nparts = 1, ok = 0;
+    memset(g, 0, sizeof *g);
+    memset(part, 0, sizeof part);
+    g->sc = sc;
+    g->ntri = sc->ntri;
+    g->tri_v = sc->tri_v;
+    g->brute = brute;
+    if ((uint64_t)sc->ntri + sc->nsph > UINT32_MAX) goto done;
+    g->nprim = sc->ntri + sc->nsph;
+    g->sph = mem_alloc((sc->nsph ? sc->nsph : 1) * 4 * sizeof *g->sph);
+    if (g->sph == NULL) goto done;
+    for (s = 0; s < sc->nsph; s++) {
+        g->sph[4 * (size_t)s] = sc->sph_x[s];
+        g->sph[4 * (size_t)s + 1] = sc->sph_y[s];
+        g->sph[4 * (size_t)s + 2] = sc->sph_z[s];
+        g->sph[4 * (size_t)s + 3] = sc->sph_r[s] * sc->sph_r[s];
+    }
+    if (g->nprim == 0) return 0;
+    nparts = threads < 1 || g->nprim < GRID_BUILD_MIN ? 1
+           : threads > PAR_MAX ? PAR_MAX : threads;
+    for (k = 0; k < nparts; k++) {
+        part[k].g = g;
+        part[k].p0 = (uint32_t)((uint64_t)g->nprim * (uint64_t)k / (uint64_t)nparts);
+        part[k].p1 = (uint32_t)((uint64_t)g->nprim * (uint64_t)(k + 1) / (uint64_t)nparts);
+    }
+    par_run(part_bounds, part, sizeof *part, nparts);
+    box_empty(g->top.lo, g->top.hi);
+    for (k = 0; k < nparts; k++) box_add(g->top.lo, g->top.hi, part[k].lo, part[k].hi, 0);
+    for (k = 0; k < 3; k++) {
+        double m = fabs(g->top.lo[k]) > fabs(g->top.hi[k]) ? fabs(g->top.lo[k]) : fabs(g->top.hi[k]);
+        if (m > g->maxabs) g->maxabs = m;
+    }
+    /* pad, so that nothing lies on the outer walls */
+    for (k = 0; k < 3; k++) {
+        double pad = box_pad(g->maxabs);
+        g->top.lo[k] -= pad;
+        g->top.hi[k] += pad;
+    }
+    g->float_unsafe = g->maxabs > GRID_FLOAT_MAX || g->maxabs < GRID_FLOAT_MIN;
+    if (brute) return 0;
+    {
+        int surface = looks_like_surfaces(g);
+        const double big = pow(g->nprim, GRID_SURFACE_BIG_EXP);
+        double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
+                                : GRID_VOLUME_LAMBDA * g->nprim;
+        if (surface && big > target) target = big;
+        if (surface < 0) goto done;
+        g->surfaces = surface;
+        if (!surface && g->nprim >= GRID_SORT_MIN && reorder_prims(g, part, nparts) != 0) goto done;
+        dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
+        choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
+        if (surface) thin_axes(g, &g->top);
+    }
+    g->ncells = level_cells(&g->top);
+    g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);
+    g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
+    if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
+    ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
+         build_occupied(g, nparts) == 0 && build_sheets(g, nparts) == 0 && build_layers(g) == 0;
+done:
+    for (k = 0; k < PAR_MAX; k++) mem_free(part[k].log.w);
+    if (ok) return 0;
+    grid_free(g);
+    errno = ENOMEM;
+    return -1;
+}
+
+void grid_free(Grid *g)
+{
+    mem_free(g->sph);
+    mem_free(g->tri_own);
+    mem_free(g->id);
+    mem_free(g->sub);
+    mem_free(g->cell_sub);
+    mem_free(g->cell_start);
+    mem_free(g->cell_prims);
+    mem_free(g->occupied);
+    mem_free(g->sheet);
+    mem_free(g->layer_box);
+    memset(g, 0, sizeof *g);
+}
