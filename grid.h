@@ -72,7 +72,10 @@ typedef struct Grid {
 /* Build the grid over SC, which must outlive it and not change, on up to
  * THREADS threads (the grid does not depend on how many). BRUTE makes a
  * grid without cells whose queries test every primitive (for tests).
- * Returns 0, or -1 with errno set (ENOMEM) and *g zeroed. */
+ * Returns 0, or -1 with *g zeroed and errno set: EOVERFLOW for more than
+ * GRID_MAX_PRIMS primitives (the grid numbers them in 32 bits), ENOMEM
+ * when out of memory. */
+#define GRID_MAX_PRIMS 4294967295u
 int  grid_build(Grid *g, const Scene *sc, int brute, int threads);
 void grid_free(Grid *g);            /* safe on a zeroed Grid */
 

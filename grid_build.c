@@ -6,7 +6,6 @@
 
 #include <errno.h>
 #include <math.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "mem.h"
@@ -22,14 +21,11 @@
  * surfaces of small triangles about N^0.6 top cells with one level of
  * nesting is optimal (Ize, Shirley and Parker, "Grid Creation Strategies
  * for Efficient Ray Tracing", 2007). From 32768 primitives on, N^0.8
- * cells is more: a big mesh on a wide floor (icosphere, teapot_stadium)
- * lies in a few of the cells the floor sets, and their sub-grids grow
- * with it (render time at one thread, fastest of 7: icosphere -2.8 %,
- * teapot_stadium -0.6 %, terrain level, but its build about 10 % longer;
- * 2 N^0.8, more than 8 N^0.6 from 1024 primitives on, -3.9 and -1.6 %).
- * Either way a sub-grid has 2 cells per primitive of its top cell. The constants were found by measuring the
- * bench scenes (sub-grids of 4 cells per primitive, before, took no
- * bench scene less time, and their cells twice the memory). */
+ * cells is more: a big mesh on a wide floor lies in a few of the cells
+ * the floor sets, and their sub-grids would grow with it. Either way a
+ * sub-grid has 2 cells per primitive of its top cell. The constants were
+ * measured (bench/RESULTS.md, "Measurements behind the grid's
+ * constants"). */
 #define GRID_VOLUME_LAMBDA   2.0
 #define GRID_VOLUME_DENSE    16
 #define GRID_SURFACE_LAMBDA  8.0
@@ -108,15 +104,8 @@ static uint32_t sample_stride(const Grid *g)
  * put them in more cells: an axis is kept where the mean of 1 + e over a
  * sample would grow by more than GRID_THIN_GROWTH. So is an axis whose
  * cells are already less than half as deep as the widest (too thin for a
- * cubic cell). Measured on the bench scenes (render instructions at
- * 480x270, one thread), three times the vertical layers: teapot_stadium
- * -14.7 %, lights64 -11.5 %, icosphere -8.7 %, terrain -0.8 %, multicam
- * +3.3 % (its render time +2 to +9 % in three bench runs; its 1 + e grows
- * by 44 %, lights64's by 24 %, the others' by 2 to 12 %); twice: -8.7,
- * -8.8, -9.6, -1.3 and +0.8 %. The rooms of glass_room and mirrors, 2.5 and
- * 3 times wider than high, keep their cubic cells: with the vertical's 9
- * and 8 layers tripled (to their widest's 23), their renders took 2 % more
- * and 2.5 % less time. */
+ * cubic cell). Rooms a few times wider than high keep their cubic cells.
+ * The factor and the growth bound were measured (bench/RESULTS.md). */
 #define GRID_THIN_FACTOR 3
 #define GRID_THIN_GROWTH 1.3
 
@@ -148,10 +137,9 @@ static void thin_axes(const Grid *g, GridLevel *lv)
     }
 }
 /* Spheres are solids, scattered through space: a scene of which they make
- * GRID_SPHERE_SHARE or more fills space. (A city of 15,000 boxes under
- * 120,000 spheres, multicam, touches a third of such a sample's cells; in
- * a grid for a cloud its render takes 7 % fewer instructions and 16 to
- * 24 % less time. The other bench scenes hold 40 spheres at most.) */
+ * GRID_SPHERE_SHARE or more fills space, even where its triangles touch few
+ * of the sample's cells (boxes under a crowd of spheres render faster in a
+ * grid for a cloud: bench/RESULTS.md). */
 #define GRID_SPHERE_SHARE 0.25
 
 /* 1 when the primitives form surfaces rather than fill space (see the top of
@@ -169,8 +157,9 @@ static int looks_like_surfaces(const Grid *g)
     choose_resolution(&lv, m, GRID_MAX_AXIS);
     lv.cell0 = 0;
     n = level_cells(&lv);
-    hit = calloc(n, 1);
+    hit = mem_alloc(n);
     if (hit == NULL) return -1;
+    memset(hit, 0, n);
     for (p = 0; p < g->nprim; p += stride) {
         double lo[3], hi[3];
         int c0[3], c1[3], x, y, z;
@@ -181,7 +170,7 @@ static int looks_like_surfaces(const Grid *g)
                 for (x = c0[0]; x <= c1[0]; x++) hit[cell_at(&lv, x, y, z)] = 1;
     }
     for (c = 0; c < n; c++) touched += hit[c];
-    free(hit);
+    mem_free(hit);
     return touched * 2 < n;
 }
 #define GRID_BUILD_MIN      16384       /* fewer primitives: one part */
@@ -475,10 +464,9 @@ static void *part_occupied(void *arg)
  * space (lo = -inf, hi = inf). Only the cells of sub-grids of
  * SHEET_SUB_MIN references or more get sheets (the others all zero,
  * which no ray misses), and none where the grid's coordinates leave the
- * float tests' range: in the small sub-grids of a height field (terrain)
- * sheets doubled the build for a few percent of the render at most, in
- * the big ones of a dense mesh they save 13 to 15 % of it (icosphere,
- * teapot_stadium: render time at one thread, fastest of 4). */
+ * float tests' range: the small sub-grids of a height field would double
+ * the build for little, the big ones of a dense mesh gain most
+ * (bench/RESULTS.md). */
 #ifndef SHEET_SUB_MIN
 #define SHEET_SUB_MIN 2048          /* references in a sub-grid with sheets */
 #endif
@@ -701,14 +689,17 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     BuildPart part[PAR_MAX];
     uint32_t s;
     uint32_t dense;
-    int k, nparts = 1, ok = 0;
+    int k, nparts = 1, ok = 0, err = ENOMEM;
     memset(g, 0, sizeof *g);
     memset(part, 0, sizeof part);
     g->sc = sc;
     g->ntri = sc->ntri;
     g->tri_v = sc->tri_v;
     g->brute = brute;
-    if ((uint64_t)sc->ntri + sc->nsph > UINT32_MAX) goto done;
+    if ((uint64_t)sc->ntri + sc->nsph > GRID_MAX_PRIMS) {
+        err = EOVERFLOW;
+        goto done;
+    }
     g->nprim = sc->ntri + sc->nsph;
     g->sph = mem_alloc((sc->nsph ? sc->nsph : 1) * 4 * sizeof *g->sph);
     if (g->sph == NULL) goto done;
@@ -742,12 +733,13 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     g->float_unsafe = g->maxabs > GRID_FLOAT_MAX || g->maxabs < GRID_FLOAT_MIN;
     if (brute) return 0;
     {
-        int surface = looks_like_surfaces(g);
-        const double big = pow(g->nprim, GRID_SURFACE_BIG_EXP);
-        double target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
-                                : GRID_VOLUME_LAMBDA * g->nprim;
-        if (surface && big > target) target = big;
+        const int surface = looks_like_surfaces(g);
+        double big, target;
         if (surface < 0) goto done;
+        big = pow(g->nprim, GRID_SURFACE_BIG_EXP);
+        target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
+                         : GRID_VOLUME_LAMBDA * g->nprim;
+        if (surface && big > target) target = big;
         g->surfaces = surface;
         if (!surface && g->nprim >= GRID_SORT_MIN && reorder_prims(g, part, nparts) != 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
@@ -764,7 +756,7 @@ done:
     for (k = 0; k < PAR_MAX; k++) mem_free(part[k].log.w);
     if (ok) return 0;
     grid_free(g);
-    errno = ENOMEM;
+    errno = err;
     return -1;
 }
 

@@ -91,11 +91,8 @@ HOT void bundle_span(const Bundle *b, int k, double s0, double s1, double *lo, d
  * GRID_BUNDLE_SLAB. Such a ray tests the primitives of a few more cells
  * than its own walk would, and saves setting the walk up. The budget
  * takes 4 x 4 cells, or 16 across a flat sub-grid, 8 across one 2 cells
- * thick. (Render time at one thread, against a bound of 2 cells on each
- * axis and 8 across a sub-grid of one cell thinner than an eighth of its
- * cells, fastest of 3 to 5 alternating runs: lights64 -7.5 to -11.6 %,
- * terrain -4 to -7 %, the rest within 1 %; a budget of 25 or more:
- * lights64 -8 to -12 %, but icosphere +6 to +9 %.) */
+ * thick; a larger one makes dense meshes pay more than many lights gain
+ * (bench/RESULTS.md). */
 #define GRID_BUNDLE_SLAB 16.0
 HOT int bundle_narrow(const Bundle *b, const GridLevel *lv, double s0, double s1)
 {

@@ -20,8 +20,9 @@
 #define RAYTRACER_VERSION "1.0"
 #define MAX_THREADS 1024
 /* Worker stacks hold the §7 recursion: at most TRACE_MAX_NESTING levels of
- * trace_ray and shade, under 800 bytes a level with gcc -O2 (-fstack-usage),
- * so 16 MB at the deepest; twice that for other compilers and flags. */
+ * trace_ray and shade, 848 bytes a level with gcc 12 -O2 (-fstack-usage:
+ * 336 and 512), so 17 MB at the deepest; about twice that for other
+ * compilers and flags. */
 #define WORKER_STACK ((size_t)32 << 20)
 
 enum { EXIT_OK = 0, EXIT_FAIL = 1, EXIT_USAGE = 2 };
@@ -326,7 +327,11 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
     if (scene_load(&sc, path, stderr, opt->quiet, opt->threads) != 0) return EXIT_FAIL;
     t1 = now();
     if (grid_build(&g, &sc, opt->brute, opt->threads) != 0) {
-        fprintf(stderr, "%s: error: cannot build the grid: %s\n", path, strerror(errno));
+        if (errno == EOVERFLOW)
+            fprintf(stderr, "%s: error: too many primitives (%llu; at most %lu)\n", path,
+                    (unsigned long long)sc.ntri + sc.nsph, (unsigned long)GRID_MAX_PRIMS);
+        else
+            fprintf(stderr, "%s: error: cannot build the grid: %s\n", path, strerror(errno));
         scene_free(&sc);
         return EXIT_FAIL;
     }

@@ -115,10 +115,10 @@ static int refract(Vec3 d, Vec3 n, double eta, Vec3 *out)
 }
 
 /* A hit a tile found before shading it (defined with the tiles). */
-typedef struct Point Point;
+typedef struct TileHit TileHit;
 
 static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level,
-                  const Vec3 *first, const Point *refl);
+                  const Vec3 *bundled, const TileHit *refl);
 
 /* x^e for the Blinn-Phong factor, x in [0, 1]: whole exponents up to 4096
  * (the usual ones) by repeated squaring, a few ulps from pow and several
@@ -201,16 +201,16 @@ static void add_light(const Material *m, const Light *lt, Vec3 l, double r2, dou
 
 /* the direct light of every point light at S, seen along D: §7's sum; PO
  * is S's point moved off the surface along NF, where shadow rays start.
- * FIRST, where a tile found the shadows of the first TRACE_BUNDLED
+ * BUNDLED, where a tile found the shadows of the first TRACE_BUNDLED
  * lights: the sum of their terms, in order; the rest are cast here. */
 static NOINLINE Vec3 direct_light(Tracer *tr, const Material *m, const Surface *s, Vec3 po,
-                                  Vec3 d, Vec3 nf, const Vec3 *first)
+                                  Vec3 d, Vec3 nf, const Vec3 *bundled)
 {
     const Scene *sc = tr->sc;
     Vec3 L = v3(0, 0, 0), view = v3_scale(d, -1);
     uint32_t j = 0;
-    if (first != NULL) {
-        L = *first;
+    if (bundled != NULL) {
+        L = *bundled;
         j = TRACE_BUNDLED;
     }
     for (; j < sc->nlight; j++) {
@@ -250,12 +250,12 @@ static Vec3 reflect_dir(Vec3 d, Vec3 nf, double dnf)
     return v3_norm(v3_madd(d, nf, -2 * dnf));
 }
 
-static NOINLINE Vec3 shade_found(Tracer *tr, const Point *p, int k, int level);
+static NOINLINE Vec3 shade_found(Tracer *tr, const TileHit *p, int k, int level);
 
-/* FIRST and REFL: what a tile found for its primary hit S (or NULL): the
+/* BUNDLED and REFL: what a tile found for its primary hit S (or NULL): the
  * light of its first lights (direct_light), the hit of its reflection */
 static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level,
-                  const Vec3 *first, const Point *refl)
+                  const Vec3 *bundled, const TileHit *refl)
 {
     const Scene *sc = tr->sc;
     const Material *m = &sc->mat[s->mat];
@@ -265,7 +265,7 @@ static Vec3 shade(Tracer *tr, const Ray *ray, const Surface *s, int k, int level
     if (lit_side(m, d, s)) {
         Vec3 po = v3_madd(s->p, nf, s->eps);
         L = v3_add(v3_mul(v3_load(m->ambient), v3_load(sc->ambient)),
-                   direct_light(tr, m, s, po, d, nf, first));
+                   direct_light(tr, m, s, po, d, nf, bundled));
         if (k < sc->max_depth && m->reflective) {
             Vec3 c = refl != NULL ? shade_found(tr, refl, k + 1, level + 1)
                                   : trace_ray(tr, po, reflect_dir(d, nf, dnf), k + 1, level + 1);
@@ -335,35 +335,35 @@ Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
 }
 
 /* A hit of one of a tile's rays, between its query and its shading. */
-struct Point {
+struct TileHit {
     Ray      ray;
     Surface  s;
     Vec3     po, nf;        /* where its shadow rays start; its normal, facing the ray */
     double   dnf;           /* ray . nf */
     int      hit, lit;      /* a surface to shade; lit by its own point lights */
-    Vec3     first;         /* the terms of the lights j < TRACE_BUNDLED not blocked */
+    Vec3     bundled;       /* the terms of the lights j < TRACE_BUNDLED not blocked */
 };
 
 /* A tile's pixel: its primary hit, and, where that is a mirror, the hit
  * of the reflection, the first ray its shading casts. */
 typedef struct Pixel {
-    Point at[2];
+    TileHit at[2];
     int   reflects;         /* at[1] is set */
 } Pixel;
 
 /* P, the reflection of a tile's primary hit, found for the tile, shaded
  * as trace_ray would at depth K */
-static NOINLINE Vec3 shade_found(Tracer *tr, const Point *p, int k, int level)
+static NOINLINE Vec3 shade_found(Tracer *tr, const TileHit *p, int k, int level)
 {
     if (!p->hit) return v3_load(tr->sc->background);
-    return shade(tr, &p->ray, &p->s, k, level, &p->first, NULL);
+    return shade(tr, &p->ray, &p->s, k, level, &p->bundled, NULL);
 }
 
 /* P's hit (P->hit, P->ray and P->s set) made ready for its shadow rays */
-static void point_ready(const Scene *sc, Point *p)
+static void point_ready(const Scene *sc, TileHit *p)
 {
     p->lit = p->hit && lit_side(&sc->mat[p->s.mat], p->ray.d, &p->s);
-    p->first = v3(0, 0, 0);
+    p->bundled = v3(0, 0, 0);
     if (p->lit) {
         p->nf = facing(p->ray.d, &p->s, &p->dnf);
         p->po = v3_madd(p->s.p, p->nf, p->s.eps);
@@ -384,7 +384,7 @@ static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j, int at)
     unsigned char blocked[GRID_BUNDLE_MAX];
     int who[GRID_BUNDLE_MAX], rayof[GRID_BUNDLE_MAX], nr = 0, nl = 0, k;
     for (k = 0; k < n; k++) {
-        const Point *p = &px[k].at[at];
+        const TileHit *p = &px[k].at[at];
         if ((at && !px[k].reflects) || !p->lit || !light_at(lt, &p->s, p->nf, &l[nl], &r2[nl], &ndl[nl]))
             continue;
         /* a point at the light has no shadow ray: nothing blocks it */
@@ -396,9 +396,9 @@ static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j, int at)
         grid_any_bundle(tr->g, ray, tmax, nr, v3_load(lt->pos), &tr->hint[j % TRACE_HINTS], blocked);
     }
     for (k = 0; k < nl; k++) {
-        Point *p = &px[who[k]].at[at];
+        TileHit *p = &px[who[k]].at[at];
         if (rayof[k] >= 0 && blocked[rayof[k]]) continue;
-        add_light(&sc->mat[p->s.mat], lt, l[k], r2[k], ndl[k], p->nf, v3_scale(p->ray.d, -1), &p->first);
+        add_light(&sc->mat[p->s.mat], lt, l[k], r2[k], ndl[k], p->nf, v3_scale(p->ray.d, -1), &p->bundled);
     }
 }
 
@@ -420,14 +420,14 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
     for (k = 0; k < n; k++) ray_init(&eye[k], view->e, view_ray(view, x0 + k % w, y0 + k / w));
     grid_empty_start(tr->g, eye, n, tstart);
     for (k = 0; k < n; k++) {
-        Point *p = &px[k].at[0];
+        TileHit *p = &px[k].at[0];
         p->ray = eye[k];
         p->hit = primary_hit(tr, view, &p->ray, tstart[k], &p->s);
         point_ready(sc, p);
         /* shade's first ray here: its reflection (§7), at depth 1 */
         px[k].reflects = p->lit && sc->max_depth > 0 && sc->mat[p->s.mat].reflective;
         if (px[k].reflects) {
-            Point *q = &px[k].at[1];
+            TileHit *q = &px[k].at[1];
             ray_init(&q->ray, p->po, reflect_dir(p->ray.d, p->nf, p->dnf));
             tr->rays++;
             q->hit = cast(tr, &q->ray, &q->s);
@@ -441,9 +441,9 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
     }
     for (k = 0; k < n; k++) {
         unsigned char *o = rgb + (size_t)(k / w) * stride + (size_t)(x0 + k % w) * 3;
-        const Point *p = &px[k].at[0];
+        const TileHit *p = &px[k].at[0];
         Vec3 L = v3_load(sc->background);
-        if (p->hit) L = shade(tr, &p->ray, &p->s, 0, 0, &p->first, px[k].reflects ? &px[k].at[1] : NULL);
+        if (p->hit) L = shade(tr, &p->ray, &p->s, 0, 0, &p->bundled, px[k].reflects ? &px[k].at[1] : NULL);
         o[0] = trace_to_byte(L.x);
         o[1] = trace_to_byte(L.y);
         o[2] = trace_to_byte(L.z);

@@ -1,5 +1,6 @@
 /* tests/test_trace.c - unit tests of the intersection tests, the grid
  * (watertight, equal to brute force, ties) and shading (SPEC §5, §6, §7). */
+#include <errno.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -1300,6 +1301,22 @@ static void test_parallel_build(void)
     free(b.s);
 }
 
+/* More primitives than the grid numbers in 32 bits: grid_build says so
+ * with EOVERFLOW (not ENOMEM), before it reads any of them (the counts
+ * are faked; the arrays are NULL), and leaves the grid zeroed. */
+static void test_too_many(void)
+{
+    static const Grid zero;
+    Scene sc;
+    Grid g;
+    memset(&sc, 0, sizeof sc);
+    sc.ntri = 3000000000u;
+    sc.nsph = 1294967296u;                  /* GRID_MAX_PRIMS + 1 in all */
+    errno = 0;
+    CHECK(grid_build(&g, &sc, 0, 1) == -1 && errno == EOVERFLOW);
+    CHECK(memcmp(&g, &zero, sizeof g) == 0);
+}
+
 /* ------------------------------------------------------------------ */
 /* §6 ties                                                             */
 
@@ -1522,6 +1539,7 @@ int main(void)
     test_layers();
     test_sphere_share();
     test_parallel_build();
+    test_too_many();
     test_ties();
     test_shading();
     return check_summary();
