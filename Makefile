@@ -3,8 +3,9 @@ CC      ?= cc
 CFLAGS  ?= -O2
 override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
-OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o par.o
-LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o par.o
+SCENE_OBJS = scene.o scene_lex.o scene_read.o
+OBJS     = raytracer.o $(SCENE_OBJS) grid.o trace.o ppm.o mem.o par.o
+LIBOBJS  = $(SCENE_OBJS) grid.o trace.o ppm.o mem.o par.o
 TESTS    = tests/test_scene tests/test_trace tests/test_mem
 TOOLS    = tests/ppmdiff
 
@@ -14,7 +15,9 @@ raytracer: $(OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(OBJS) $(LDLIBS)
 
 raytracer.o: raytracer.c grid.h mem.h ppm.h scene.h trace.h vec.h
-scene.o: scene.c mem.h par.h scene.h vec.h
+scene.o: scene.c mem.h scene.h scene_impl.h vec.h
+scene_lex.o: scene_lex.c scene.h scene_impl.h
+scene_read.o: scene_read.c mem.h par.h scene.h scene_impl.h
 grid.o: grid.c grid.h mem.h par.h scene.h vec.h
 trace.o: trace.c trace.h grid.h scene.h vec.h
 ppm.o: ppm.c ppm.h
