@@ -284,7 +284,7 @@ static int parse_l(Lexer *lx, Builder *b)
  * the full readers, which say what is wrong or take what this does not
  * (commas, comments, other forms of a field) - the same numbers either
  * way, from the same conversion. */
-static inline const char *quick_number(const char *p, int in_vector, double *out)
+SCENE_HOT const char *quick_number(const char *p, int in_vector, double *out)
 {
     int overflow;
     p = lex_scan_number(past_blanks(p), in_vector, out, &overflow);

@@ -66,6 +66,15 @@ typedef struct Counts {
 struct Source;                  /* scene_read.c: where the pieces come from */
 typedef struct MatWalk MatWalk; /* scene.c: the checks' walk over the lines */
 
+/* The line pass's per-number steps must be inlined into the entry readers'
+ * quick forms; gcc's heuristics leave some as calls, which cost the reader
+ * a few percent. */
+#if defined(__GNUC__)
+#define SCENE_HOT static inline __attribute__((always_inline))
+#else
+#define SCENE_HOT static inline
+#endif
+
 /* ------------------------------------------------------------------ */
 /* bytes of the text                                                   */
 
@@ -156,7 +165,7 @@ const char *lex_scan_number_full(const char *s, int in_vector, double *out, int 
  * says). It gives what lex_scan_number_full gives, without its bookkeeping;
  * anything else goes there. Inline here because the entry readers' quick
  * forms call it for every number. */
-static inline const char *lex_scan_number(const char *s, int in_vector, double *out, int *overflow)
+SCENE_HOT const char *lex_scan_number(const char *s, int in_vector, double *out, int *overflow)
 {
     const char *q = s;
     uint64_t m = 0;
