@@ -4,29 +4,38 @@ CFLAGS  ?= -O2
 override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
 SCENE_OBJS = scene.o scene_lex.o scene_read.o
-OBJS     = raytracer.o $(SCENE_OBJS) grid.o trace.o ppm.o mem.o par.o
-LIBOBJS  = $(SCENE_OBJS) grid.o trace.o ppm.o mem.o par.o
+OBJS     = raytracer.o $(SCENE_OBJS) grid.o trace.o ppm.o mem.o par.o diag.o
+LIBOBJS  = $(SCENE_OBJS) grid.o trace.o ppm.o mem.o par.o diag.o
 TESTS    = tests/test_scene tests/test_trace tests/test_mem
-TOOLS    = tests/ppmdiff
+TOOLS    = tests/ppmdiff tests/raytracer_hooks
 
 all: raytracer
 
 raytracer: $(OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(OBJS) $(LDLIBS)
 
-raytracer.o: raytracer.c grid.h mem.h ppm.h scene.h trace.h vec.h
+raytracer.o: raytracer.c diag.h grid.h mem.h ppm.h scene.h trace.h vec.h
 scene.o: scene.c mem.h scene.h scene_impl.h vec.h
-scene_lex.o: scene_lex.c scene.h scene_impl.h
+scene_lex.o: scene_lex.c diag.h scene.h scene_impl.h
 scene_read.o: scene_read.c mem.h par.h scene.h scene_impl.h
 grid.o: grid.c grid.h mem.h par.h scene.h vec.h
 trace.o: trace.c trace.h grid.h scene.h vec.h
 ppm.o: ppm.c ppm.h
 mem.o: mem.c mem.h
 par.o: par.c par.h
+diag.o: diag.c diag.h
 
 # -Wshadow: a test's own nfail or ncheck would hide check.h's counters
 tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h
 	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
+
+# the program with the reader's test hooks (scene_read.c, SCENE_TEST_HOOKS),
+# for the cases of tests/run.sh that change a scene file while it is read
+tests/scene_read_hooks.o: scene_read.c mem.h par.h scene.h scene_impl.h
+	$(CC) $(CFLAGS) -DSCENE_TEST_HOOKS -c -o $@ scene_read.c
+HOOK_OBJS = $(filter-out scene_read.o,$(OBJS)) tests/scene_read_hooks.o
+tests/raytracer_hooks: $(HOOK_OBJS)
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(HOOK_OBJS) $(LDLIBS)
 
 tests/ppmdiff: tests/ppmdiff.c
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/ppmdiff.c $(LDLIBS)
@@ -74,7 +83,7 @@ include bench/Makefile.inc
 include tests/fuzz/Makefile.inc
 
 clean:
-	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss tests/fuzz/fuzz_scene
+	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) tests/scene_read_hooks.o bench/gen bench/rss tests/fuzz/fuzz_scene
 	rm -rf build
 
 .PHONY: all test clean sanitize tsan portable valgrind FORCE

@@ -11,6 +11,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "diag.h"
 #include "grid.h"
 #include "mem.h"
 #include "ppm.h"
@@ -272,9 +273,28 @@ static void pool_stop(Pool *pl)
     pthread_mutex_destroy(&pl->lock);
 }
 
+/* "PATH: error: " on stderr, PATH as §4 writes paths (diag_path); the
+ * caller writes the rest of the message */
+static void error_head(const char *path)
+{
+    diag_path(stderr, path);
+    fputs(": error: ", stderr);
+}
+
+/* "SCENE: error: cannot write OUT: strerror(ERR)" */
+static void cannot_write(const char *scene, const char *out, int err)
+{
+    error_head(scene);
+    fputs("cannot write ", stderr);
+    diag_path(stderr, out);
+    fprintf(stderr, ": %s\n", strerror(err));
+}
+
 static void show_progress(const char *path, int32_t index, int done, int total)
 {
-    fprintf(stderr, "\r%s camera %ld: %3d%%", path, (long)index,
+    fputc('\r', stderr);
+    diag_path(stderr, path);
+    fprintf(stderr, " camera %ld: %3d%%", (long)index,
             total > 0 ? (int)(100.0 * done / total) : 100);
     fflush(stderr);
 }
@@ -326,26 +346,33 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
     if (scene_load(&sc, path, stderr, opt->quiet, opt->threads) != 0) return EXIT_FAIL;
     t1 = now();
     if (grid_build(&g, &sc, opt->brute, opt->threads) != 0) {
-        fprintf(stderr, "%s: error: cannot build the grid: %s\n", path, strerror(errno));
+        int err = errno;
+        error_head(path);
+        fprintf(stderr, "cannot build the grid: %s\n", strerror(err));
         scene_free(&sc);
         return EXIT_FAIL;
     }
     t2 = now();
-    if (opt->stats)
-        fprintf(stderr, "stats: %s: parse=%.3fs build=%.3fs primitives=%lu cells=%lu refs=%lu subgrids=%lu\n",
-                path, t1 - t0, t2 - t1, (unsigned long)sc.nsph + sc.ntri, (unsigned long)g.ncells,
+    if (opt->stats) {
+        fputs("stats: ", stderr);
+        diag_path(stderr, path);
+        fprintf(stderr, ": parse=%.3fs build=%.3fs primitives=%lu cells=%lu refs=%lu subgrids=%lu\n",
+                t1 - t0, t2 - t1, (unsigned long)sc.nsph + sc.ntri, (unsigned long)g.ncells,
                 (unsigned long)g.nrefs, (unsigned long)g.nsub);
+    }
     if (sc.ncam > 0) {
         rgb = mem_alloc((size_t)sc.width * (size_t)sc.height * 3);
         if (rgb == NULL) {
-            fprintf(stderr, "%s: error: out of memory for a %ldx%ld image\n", path,
-                    (long)sc.width, (long)sc.height);
+            error_head(path);
+            fprintf(stderr, "out of memory for a %ldx%ld image\n", (long)sc.width, (long)sc.height);
             status = EXIT_FAIL;
         }
     }
     if (sc.ncam > 0 && rgb != NULL && !*pool_up) {
         if (pool_start(pool, opt->threads) != 0) {
-            fprintf(stderr, "%s: error: cannot start threads: %s\n", path, strerror(errno));
+            int err = errno;
+            error_head(path);
+            fprintf(stderr, "cannot start threads: %s\n", strerror(err));
             status = EXIT_FAIL;
             mem_free(rgb);
             rgb = NULL;
@@ -359,13 +386,14 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
         double r0, r1;
         uint64_t rays;
         if (out == NULL) {
-            fprintf(stderr, "%s: error: out of memory\n", path);
+            error_head(path);
+            fputs("out of memory\n", stderr);
             status = EXIT_FAIL;
             break;
         }
         /* fail before the work, not after: the directory is the same for all */
         if (c == 0 && ppm_check_dir(out) != 0) {
-            fprintf(stderr, "%s: error: cannot write %s: %s\n", path, out, strerror(errno));
+            cannot_write(path, out, errno);
             status = EXIT_FAIL;
             free(out);
             break;
@@ -375,13 +403,16 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
         rays = render(pool, &sc, &g, &view, rgb, progress, path);
         r1 = now();
         if (ppm_write(out, sc.width, sc.height, rgb) != 0) {
-            fprintf(stderr, "%s: error: cannot write %s: %s\n", path, out, strerror(errno));
+            cannot_write(path, out, errno);
             status = EXIT_FAIL;
         }
-        if (opt->stats)
-            fprintf(stderr, "stats: %s camera %ld: %ldx%ld rays=%llu render=%.3fs %.2f Mrays/s\n",
-                    path, (long)sc.cam[c].index, (long)sc.width, (long)sc.height,
+        if (opt->stats) {
+            fputs("stats: ", stderr);
+            diag_path(stderr, path);
+            fprintf(stderr, " camera %ld: %ldx%ld rays=%llu render=%.3fs %.2f Mrays/s\n",
+                    (long)sc.cam[c].index, (long)sc.width, (long)sc.height,
                     (unsigned long long)rays, r1 - r0, r1 > r0 ? rays / (r1 - r0) * 1e-6 : 0.0);
+        }
         free(out);
     }
     mem_free(rgb);

@@ -8,19 +8,32 @@
 #include <stdarg.h>
 #include <stdlib.h>
 
+#include "diag.h"
+
 /* ------------------------------------------------------------------ */
 /* messages                                                            */
 
+/* One message: "PATH:LINE: KIND: " (LINE 0: "PATH: KIND: "), the message,
+ * a line feed. The path as diag_path writes it (§4). */
 static void report(Lexer *lx, unsigned long line, const char *kind,
                    const char *fmt, va_list ap)
 {
     if (lx->diag == NULL) return;          /* a chunk on its thread: errors unsaid */
+    diag_path(lx->diag, lx->path);
     if (line > 0)
-        fprintf(lx->diag, "%s:%lu: %s: ", lx->path, line, kind);
+        fprintf(lx->diag, ":%lu: %s: ", line, kind);
     else
-        fprintf(lx->diag, "%s: %s: ", lx->path, kind);
+        fprintf(lx->diag, ": %s: ", kind);
     vfprintf(lx->diag, fmt, ap);
     fputc('\n', lx->diag);
+}
+
+static void say(Lexer *lx, unsigned long line, const char *kind, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    report(lx, line, kind, fmt, ap);
+    va_end(ap);
 }
 
 int lex_error(Lexer *lx, unsigned long line, const char *fmt, ...)
@@ -31,8 +44,8 @@ int lex_error(Lexer *lx, unsigned long line, const char *fmt, ...)
         va_start(ap, fmt);
         report(lx, line, "error", fmt, ap);
         va_end(ap);
-    } else if (lx->nerrors == SCENE_MAX_ERRORS + 1 && lx->diag != NULL) {
-        fprintf(lx->diag, "%s: error: too many errors\n", lx->path);
+    } else if (lx->nerrors == SCENE_MAX_ERRORS + 1) {
+        say(lx, 0, "error", "too many errors");
     }
     return -1;
 }
@@ -60,8 +73,7 @@ void lex_warning(Lexer *lx, unsigned long line, const char *fmt, ...)
 void lex_more_warnings(Lexer *lx)
 {
     if (!lx->quiet && lx->nwarnings > SCENE_MAX_WARNINGS)
-        fprintf(lx->diag, "%s: warning: %ld more warnings\n", lx->path,
-                lx->nwarnings - SCENE_MAX_WARNINGS);
+        say(lx, 0, "warning", "%ld more warnings", lx->nwarnings - SCENE_MAX_WARNINGS);
 }
 
 int lex_out_of_memory(Lexer *lx)

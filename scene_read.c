@@ -2,130 +2,155 @@
  * pieces by one pass, or whole and parsed in chunks on several threads; and
  * the texts of the tests. The entries are scene.c's. */
 #define _POSIX_C_SOURCE 200809L
-#if defined(__linux__)
-#define _DEFAULT_SOURCE             /* MAP_ANONYMOUS */
-#endif
 #include "scene_impl.h"
 
 #include <errno.h>
 #include <fcntl.h>
 #include <stdlib.h>
-#include <sys/mman.h>
 #include <sys/stat.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "mem.h"
 #include "par.h"
 
+/* A file that is not read on several threads is read in pieces into one
+ * buffer, each piece's whole lines parsed and the rest moved to the front
+ * for the next read: on one thread, copying a piece into a buffer that stays
+ * in the caches costs less than the first touch of each mapped page
+ * (bench/RESULTS.md). A file read whole is read a piece first, so that an
+ * invalid start stops the reading at once (§4). */
+#define SCENE_PIECE ((size_t)256 << 10)
+#define SCENE_PIECE_MAX (SIZE_MAX / 4)   /* a buffer that may still double */
+
+/* §4 */
+static const char changed_msg[] = "the file changed while it was read";
+
+#ifdef SCENE_TEST_HOOKS
+/* The test build only (tests/raytracer_hooks): with RAYTRACER_TEST_PAUSE=FILE
+ * in the environment, the reader stops after the first piece of a scene file
+ * is read, creates FILE and waits (60 s at most) until it is removed, so that
+ * a test can change the scene file at that very point. */
+static void test_pause(void)
+{
+    const struct timespec tick = {0, 10000000L};
+    const char *marker = getenv("RAYTRACER_TEST_PAUSE");
+    int fd, i;
+    if (marker == NULL || (fd = open(marker, O_WRONLY | O_CREAT | O_EXCL, 0666)) < 0) return;
+    close(fd);
+    for (i = 0; i < 6000 && access(marker, F_OK) == 0; i++) nanosleep(&tick, NULL);
+}
+#else
+static void test_pause(void) {}
+#endif
+
 /* ------------------------------------------------------------------ */
 /* the file                                                            */
 
-/* The scene text with a '\0' after it: BUF[LEN] == '\0'. MAPPED is the size
- * of the mapping when the file is mapped, 0 when BUF is from mem_alloc. */
+/* The scene text with a '\0' after it: BUF[LEN] == '\0', BUF from mem_alloc. */
 typedef struct Text {
     char  *buf;
-    size_t len, mapped;
+    size_t len;
 } Text;
 
-/* A regular file mapped privately (writable: the reader may cut it at a NUL)
- * over an anonymous mapping one page longer, so the byte after the file is
- * a zero even when its size is a multiple of the page size. Mapping reads
- * the page cache in place: no copy, no fresh memory to clear (bench/RESULTS.md
- * has what it saved). -1 when the system cannot: read instead. */
-static int map_file(int fd, size_t len, Text *t)
-{
-#if defined(__linux__) && defined(MAP_ANONYMOUS)
-    long page = sysconf(_SC_PAGESIZE);
-    size_t size;
-    void *base, *f;
-    if (page <= 0 || len > SIZE_MAX - 2 * (size_t)page) return -1;
-    size = (len / (size_t)page + 1) * (size_t)page;
-    base = mmap(NULL, size, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
-    if (base == MAP_FAILED) return -1;
-    f = mmap(base, len, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_FIXED, fd, 0);
-    if (f == MAP_FAILED) {
-        munmap(base, size);
-        return -1;
-    }
-#ifdef MADV_POPULATE_READ
-    /* the page tables in one call rather than a fault per page (Linux 5.14;
-     * an older kernel says EINVAL and the faults happen as before) */
-    (void)madvise(f, len, MADV_POPULATE_READ);
-#endif
-    t->buf = base;
-    t->len = len;
-    t->mapped = size;
-    t->buf[len] = '\0';
-    return 0;
-#else
-    (void)fd; (void)len; (void)t;
-    return -1;
-#endif
-}
+/* One thread's share of a file read whole: bytes FROM to TO of the file
+ * FD, read into BUF + FROM. */
+typedef struct ReadSpan {
+    int    fd;
+    char  *buf;
+    size_t from, to;
+    int    err;                 /* errno of a read that failed, or 0 */
+    int    shrank;              /* the file ended before TO */
+} ReadSpan;
 
 static void text_free(Text *t)
 {
-#if defined(__linux__) && defined(MAP_ANONYMOUS)
-    if (t->mapped > 0) munmap(t->buf, t->mapped);
-    else
-#endif
-        mem_free(t->buf);
+    mem_free(t->buf);
     memset(t, 0, sizeof *t);
 }
 
-/* The whole of the open file FD (ST: its fstat): mapped, or read() into
- * one buffer. -1 with errno. */
-static int read_whole_file(int fd, const struct stat *st, Text *t)
+static void *span_read(void *arg)
 {
-    char *buf = NULL, *nb;
-    size_t cap = 65536, n = 0;
-    ssize_t got;
-    int saved;
-    memset(t, 0, sizeof *t);
-    if (S_ISREG(st->st_mode) && st->st_size > 0) {
-        if ((uintmax_t)st->st_size >= SIZE_MAX / 2) {
-            errno = ENOMEM;
-            return -1;
+    ReadSpan *sp = arg;
+    size_t at = sp->from;
+    while (at < sp->to) {
+        ssize_t got = pread(sp->fd, sp->buf + at, sp->to - at, (off_t)at);
+        if (got < 0 && errno == EINTR) continue;
+        if (got < 0) {
+            sp->err = errno;
+            break;
         }
-        if (map_file(fd, (size_t)st->st_size, t) == 0) return 0;
-        cap = (size_t)st->st_size + 1;     /* +1: EOF is seen without a regrow */
+        if (got == 0) {
+            sp->shrank = 1;
+            break;
+        }
+        at += (size_t)got;
     }
-    buf = mem_alloc(cap + 1);
-    if (buf == NULL) {
+    return NULL;
+}
+
+/* The regular file FD of SIZE bytes (its fstat's), read whole into T on up
+ * to THREADS threads, each a span of it, so that the copies from the page
+ * cache, and the fresh pages they fill, are shared out. It is read, not
+ * mapped: a mapped file that shrinks kills its reader (SIGBUS), where a read
+ * comes back short and says so (§4). The first piece is read first, alone:
+ * when it holds a NUL, the text is that piece (§4: the reader stops within
+ * a read block of it). 0; 1 when the file's size changed meanwhile (shorter
+ * or longer than SIZE); -1 with errno. */
+static int read_whole_file(int fd, size_t size, int threads, Text *t)
+{
+    ReadSpan span[PAR_MAX];
+    size_t first = size < SCENE_PIECE ? size : SCENE_PIECE, rest = size - first;
+    int n = threads < 1 ? 1 : threads < PAR_MAX ? threads : PAR_MAX, k, changed = 0, err = 0;
+    ssize_t got;
+    char past;
+    memset(t, 0, sizeof *t);
+    if (size >= SIZE_MAX / 2 || (t->buf = mem_alloc(size + 1)) == NULL) {
         errno = ENOMEM;
         return -1;
     }
-    for (;;) {
-        if (n == cap) {
-            if (cap > SIZE_MAX / 4) {
-                errno = ENOMEM;
-                goto fail;
-            }
-            nb = mem_realloc(buf, cap * 2 + 1);
-            if (nb == NULL) {
-                errno = ENOMEM;
-                goto fail;
-            }
-            buf = nb;
-            cap *= 2;
-        }
-        got = read(fd, buf + n, cap - n);
-        if (got < 0) {
-            if (errno == EINTR) continue;
-            goto fail;
-        }
-        if (got == 0) break;
-        n += (size_t)got;
+    memset(span, 0, sizeof span);
+    for (k = 0; k < n; k++) {
+        span[k].fd = fd;
+        span[k].buf = t->buf;
+        span[k].from = first + rest / (size_t)n * (size_t)k;
+        span[k].to = k + 1 < n ? first + rest / (size_t)n * (size_t)(k + 1) : size;
     }
-    buf[n] = '\0';
-    t->buf = buf;
-    t->len = n;
-    return 0;
-fail:
-    saved = errno;
-    mem_free(buf);
-    errno = saved;
-    return -1;
+    span[0].from = 0;                   /* the first piece, then the rest of span 0 */
+    span[0].to = first;
+    span_read(&span[0]);
+    if (span[0].err != 0 || span[0].shrank) {
+        err = span[0].err;
+        changed = span[0].shrank;
+        goto out;
+    }
+    test_pause();
+    if (memchr(t->buf, '\0', first) != NULL) {
+        size = first;
+        goto out;
+    }
+    span[0].from = first;
+    span[0].to = n > 1 ? span[1].from : size;
+    par_run(span_read, span, sizeof *span, n);
+    for (k = 0; k < n; k++) {
+        if (err == 0) err = span[k].err;
+        changed |= span[k].shrank;
+    }
+    if (err == 0 && !changed) {         /* longer than SIZE: it grew */
+        do got = pread(fd, &past, 1, (off_t)size);
+        while (got < 0 && errno == EINTR);
+        if (got < 0) err = errno;
+        changed = got > 0;
+    }
+out:
+    if (err != 0) {
+        text_free(t);
+        errno = err;
+        return -1;
+    }
+    t->buf[size] = '\0';
+    t->len = size;
+    return changed;
 }
 
 /* ------------------------------------------------------------------ */
@@ -369,14 +394,6 @@ static int parse_buffer(Scene *sc, Lexer *lx, char *buf, size_t len, int threads
 /* ------------------------------------------------------------------ */
 /* the one pass over a file read in pieces                            */
 
-/* A file that is not read on several threads is read in pieces into one
- * buffer, each piece's whole lines parsed and the rest moved to the front
- * for the next read: on one thread, copying a piece into a buffer that stays
- * in the caches costs less than the first touch of each mapped page
- * (bench/RESULTS.md). */
-#define SCENE_PIECE ((size_t)256 << 10)
-#define SCENE_PIECE_MAX (SIZE_MAX / 4)   /* a buffer that may still double */
-
 /* where the pieces come from: the file FD, or TEXT[0..LEN) (the tests'),
  * read again as AGAIN[0..AGAIN_LEN) when AGAIN is not NULL (a file changed
  * in between); PIECE: the size of the reads */
@@ -384,6 +401,15 @@ typedef struct Source {
     int         fd;
     const char *text, *again;
     size_t      len, at, piece, again_len;
+    int         replay;         /* TEXT is what FD gave: read it in full pieces */
+    uintmax_t   size;           /* a regular file's size at its fstat; 0: unknown */
+    uintmax_t   nread;          /* bytes FD gave */
+    /* A pipe or a device cannot be read again: what it gives is kept here
+     * for the checks' walk, as it is read (so the reading still stops at an
+     * invalid start). */
+    int         keep;
+    char       *kept;
+    size_t      nkept, cap_kept;
 } Source;
 
 /* a source of the file FD, or (FD -1) of TEXT[0..LEN), read again as AGAIN */
@@ -398,17 +424,66 @@ static void source_init(Source *src, int fd, const char *text, size_t len, const
     src->again_len = again_len;
 }
 
+/* the open file FD, of the type and size ST gives */
+static void source_init_file(Source *src, int fd, const struct stat *st)
+{
+    source_init(src, fd, NULL, 0, NULL, 0);
+    if (S_ISREG(st->st_mode)) src->size = st->st_size > 0 ? (uintmax_t)st->st_size : 0;
+    else src->keep = 1;
+}
+
+static void source_free(Source *src)
+{
+    mem_free(src->kept);
+    src->kept = NULL;
+}
+
+/* §4: a regular file gave more bytes than its size, or (AT_END) fewer */
+static int source_resized(const Source *src, int at_end)
+{
+    return src->size > 0 && (src->nread > src->size || (at_end && src->nread != src->size));
+}
+
+/* GOT bytes at DST kept, when SRC keeps what it reads: 0, or -1 (ENOMEM) */
+static int source_keep(Source *src, const char *dst, size_t got)
+{
+    if (src->cap_kept - src->nkept < got) {
+        size_t cap = src->cap_kept ? src->cap_kept : SCENE_PIECE;
+        char *nk;
+        while (cap - src->nkept < got) {
+            if (cap > SIZE_MAX / 2) {
+                errno = ENOMEM;
+                return -1;
+            }
+            cap *= 2;
+        }
+        if ((nk = mem_realloc(src->kept, cap)) == NULL) {
+            errno = ENOMEM;
+            return -1;
+        }
+        src->kept = nk;
+        src->cap_kept = cap;
+    }
+    memcpy(src->kept + src->nkept, dst, got);
+    src->nkept += got;
+    return 0;
+}
+
 /* up to N bytes into DST: how many (0 at the end), or -1 with errno. A
- * text gives short reads of 1 to N bytes, as a file may. */
+ * test's text gives short reads of 1 to N bytes, as a file may. */
 static ssize_t source_read(Source *src, char *dst, size_t n)
 {
     if (src->text == NULL) {
         ssize_t got;
         do got = read(src->fd, dst, n);
         while (got < 0 && errno == EINTR);
+        if (got > 0) {
+            src->nread += (size_t)got;
+            if (src->keep && source_keep(src, dst, (size_t)got) != 0) return -1;
+        }
         return got;
     }
-    if (n > 1) n = 1 + src->at % n;
+    if (n > 1 && !src->replay) n = 1 + src->at % n;
     if (n > src->len - src->at) n = src->len - src->at;
     memcpy(dst, src->text + src->at, n);
     src->at += n;
@@ -418,6 +493,12 @@ static ssize_t source_read(Source *src, char *dst, size_t n)
 /* back to the start of SRC: 0, or -1 with errno */
 static int source_rewind(Source *src)
 {
+    if (src->keep) {                    /* what the pipe or device gave */
+        src->text = src->kept != NULL ? src->kept : "";
+        src->len = src->nkept;
+        src->replay = 1;
+        src->keep = 0;
+    }
     if (src->text != NULL) {
         if (src->again != NULL) {
             src->text = src->again;
@@ -476,7 +557,7 @@ static char *last_lf(char *buf, size_t n)
 
 /* The one pass over SRC in pieces of PIECE bytes (at least 1; the buffer
  * doubles while a line is longer, so a line of L bytes costs up to 2L of
- * memory, where a mapped file costs none), into SC: what parse_buffer
+ * memory), into SC: what parse_buffer
  * gives for the whole text on one thread, message for message. But for a
  * read that fails: the lines before it are parsed and say what they say,
  * then "cannot read" (parse_buffer says only that); either way the scene
@@ -487,7 +568,7 @@ static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
     char *buf, *nb;
     size_t cap = piece < 1 ? 1 : piece > SCENE_PIECE_MAX ? SCENE_PIECE_MAX : piece, have = 0;
     unsigned long nul_line = 0;
-    int end_of_text = 0, first = 1, failed = 0;
+    int end_of_text = 0, first = 1, failed = 0, paused = 0;
     memset(&b, 0, sizeof b);
     b.sc = sc;
     src->piece = cap;
@@ -499,10 +580,21 @@ static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
     while (!end_of_text && lx->nerrors <= SCENE_MAX_ERRORS && !lx->fatal) {
         size_t lines, start = 0;
         char *lf, *nul, saved;
-        while (have < cap) {            /* fill the buffer */
+
+        /* Fill the buffer; each read is looked at before the next: a NUL
+         * ends the text (§4: the reading stops at once; and a NUL in a
+         * line longer than the buffer does not grow it). The bytes kept
+         * from the last piece hold none. */
+        nul = NULL;
+        while (have < cap && nul == NULL) {
             ssize_t got = source_read(src, buf + have, cap - have);
             if (got < 0) {              /* the scene is dropped: no more lines */
                 lex_error(lx, 0, "cannot read: %s", strerror(errno));
+                failed = 1;
+                break;
+            }
+            if (source_resized(src, got == 0)) {
+                lex_error(lx, 0, "%s", changed_msg);
                 failed = 1;
                 break;
             }
@@ -510,12 +602,14 @@ static int parse_pieces(Scene *sc, Lexer *lx, Source *src, size_t piece)
                 end_of_text = 1;
                 break;
             }
+            nul = memchr(buf + have, '\0', (size_t)got);
             have += (size_t)got;
         }
         if (failed) break;
-        /* a NUL ends the text (looked for in the whole buffer, so that a
-         * NUL in a line longer than the buffer does not grow it) */
-        nul = memchr(buf, '\0', have);
+        if (!paused && src->text == NULL) {
+            test_pause();
+            paused = 1;
+        }
         if (nul != NULL) {
             lines = nul_line_start(buf, nul, &nul_line);
             nul_line += lx->line + 1;
@@ -557,6 +651,7 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
     Text text;
     int rc = -1, fd, ok;
     memset(sc, 0, sizeof *sc);
+    memset(&text, 0, sizeof text);
     lex_init(&lx, path, diag, quiet);
     fd = open(path, O_RDONLY);
     ok = fd >= 0 && fstat(fd, &st) == 0;
@@ -564,18 +659,20 @@ int scene_load(Scene *sc, const char *path, FILE *diag, int quiet, int threads)
         errno = EISDIR;
         ok = 0;
     }
-    /* A regular file (which the checks can read again) in pieces, unless
-     * it is big enough for the chunks on the threads; anything else whole. */
-    if (ok && S_ISREG(st.st_mode) && (threads < 2 || (uintmax_t)st.st_size < CHUNKED_MIN)) {
-        Source src;
-        source_init(&src, fd, NULL, 0, NULL, 0);
-        rc = parse_pieces(sc, &lx, &src, SCENE_PIECE);
+    /* A regular file big enough for the chunks on the threads whole; any
+     * other file, pipe or device in pieces. */
+    if (ok && S_ISREG(st.st_mode) && threads >= 2 && (uintmax_t)st.st_size >= CHUNKED_MIN) {
+        int r = (uintmax_t)st.st_size >= SIZE_MAX / 2 ? (errno = ENOMEM, -1)
+                : read_whole_file(fd, (size_t)st.st_size, threads, &text);
+        ok = r >= 0;
+        if (r > 0) lex_error(&lx, 0, "%s", changed_msg);
+        if (r == 0) rc = parse_buffer(sc, &lx, text.buf, text.len, threads);
+        text_free(&text);
     } else if (ok) {
-        ok = read_whole_file(fd, &st, &text) == 0;
-        if (ok) {
-            rc = parse_buffer(sc, &lx, text.buf, text.len, threads);
-            text_free(&text);
-        }
+        Source src;
+        source_init_file(&src, fd, &st);
+        rc = parse_pieces(sc, &lx, &src, SCENE_PIECE);
+        source_free(&src);
     }
     if (!ok) lex_error(&lx, 0, "cannot read: %s", strerror(errno));
     if (fd >= 0) close(fd);

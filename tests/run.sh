@@ -388,14 +388,99 @@ if [ -z "${SKIP_ULIMIT_V:-}" ]; then
         [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "$F/zeros.bin:1: error: NUL byte in the file (not a text scene?)" ]
     rm -f "$F/zeros.bin"
 fi
-# a scene from a pipe (read whole, not in pieces)
+# a scene from a pipe or a FIFO, read in pieces as it arrives
 O=$(fresh fault-out)
 cat "$S1" | "$RT" -o "$O" /dev/stdin
 check "a scene from a pipe is read like its file" cmp -s "$O/stdin_0.ppm" "$REF/p01_single_sphere_0.ppm"
+rm -f "$F/fifo.txt"
+if mkfifo "$F/fifo.txt" 2>/dev/null; then
+    cat "$S1" >"$F/fifo.txt" & wpid=$!
+    "$RT" -o "$O" "$F/fifo.txt" 2>"$TMP/stderr"
+    rc=$?
+    kill $wpid 2>/dev/null; wait $wpid 2>/dev/null
+    cmp -s "$O/fifo_0.ppm" "$REF/p01_single_sphere_0.ppm"
+    same=$?
+    check "a scene from a FIFO is read like its file" [ $rc -eq 0 -a $same -eq 0 ]
+    rm -f "$F/fifo.txt"
+fi
+# §4: an input that starts with a NUL stops at once, endless or not: a
+# device, and a pipe that never ends (under ulimit -v where it can run, so
+# reading to the end fails for want of memory, not by a hang)
+if [ -z "${SKIP_ULIMIT_V:-}" ]; then lim="ulimit -v 200000 &&"; else lim=; fi
+(eval "$lim" '"$RT" -j2 -o "$O" /dev/zero 2>"$TMP/stderr"')
+rc=$?
+check "/dev/zero as a scene: exit 1, the NUL on line 1, at once" \
+    [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "/dev/zero:1: error: NUL byte in the file (not a text scene?)" ]
+(eval "$lim" 'cat /dev/zero | "$RT" -j2 -o "$O" /dev/stdin 2>"$TMP/stderr"')
+rc=$?
+check "an endless pipe of NUL bytes: exit 1, the NUL on line 1, at once" \
+    [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "/dev/stdin:1: error: NUL byte in the file (not a text scene?)" ]
+{ cat "$S1"; printf 'S (0 0 -5) 1 0\000'; } | "$RT" -o "$O" /dev/stdin 2>"$TMP/stderr"
+rc=$?
+n=$(($(wc -l <"$S1") + 1))
+check "a pipe with a NUL after the scene: exit 1, the NUL on its line ($n)" \
+    [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "/dev/stdin:$n: error: NUL byte in the file (not a text scene?)" ]
+{ cat "$S1"; echo 'S (0 0 -5) 1 9'; } | "$RT" -o "$O" /dev/stdin 2>"$TMP/stderr"
+rc=$?
+check "a pipe: an undefined material found on its line ($n), the pipe not read again" \
+    [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "/dev/stdin:$n: error: S: material 9 is not defined (no M entry)" ]
+
+# §4: a scene file that changes size while it is read. tests/raytracer_hooks
+# pauses after the first piece of the file is read (RAYTRACER_TEST_PAUSE: it
+# creates the marker, then waits until it is removed); the file is cut or
+# grown there. A 5 MB file: on -j2 it is read whole on the threads (where
+# mapping it was killed by SIGBUS), on -j1 in pieces.
+HOOKS=$T/raytracer_hooks
+if [ -x "$HOOKS" ]; then
+    awk 'BEGIN { print "G 16 16 0 (0 0 0) (30 30 30)"
+                 print "C 0 (0 0 10) (0 0 -1) (0 1 0) -0.5 0.5 -0.5 0.5 1 0 1e9"
+                 print "M 0 (50 50 50) (200 180 160) (100 100 100) 20 (0 0 0) 1 (1 1 1)"
+                 for (i = 0; i < 120000; i++) printf "T (%d.001 0.5 -3) (%d.5 0.25 -3) (%d.2 1.75 -3) 0\n", i, i, i }' >"$F/change.orig"
+    for j in 2 1; do
+        for how in shrink grow; do
+            cp "$F/change.orig" "$F/change.txt"
+            M=$F/pause.marker
+            rm -f "$M"
+            RAYTRACER_TEST_PAUSE=$M "$HOOKS" -q -j$j -o "$O" "$F/change.txt" 2>"$TMP/stderr" & pid=$!
+            k=0
+            while [ ! -e "$M" ] && [ $k -lt 300 ] && kill -0 $pid 2>/dev/null; do sleep 0.1; k=$((k + 1)); done
+            hit=no
+            if [ -e "$M" ]; then
+                hit=yes
+                if [ $how = shrink ]; then truncate -s 4096 "$F/change.txt"
+                else echo 'S (0 0 -5) 1 0' >>"$F/change.txt"; fi
+                rm -f "$M"
+            fi
+            wait $pid
+            rc=$?
+            check "a file that ${how}s while it is read (-j$j): paused there ($hit), exit 1 ($rc), 'the file changed'" \
+                [ $hit = yes -a $rc -eq 1 -a "$(cat "$TMP/stderr")" = "$F/change.txt: error: the file changed while it was read" ]
+        done
+    done
+    rm -f "$F/change.orig" "$F/change.txt"
+else
+    fail "tests/raytracer_hooks is not built: run 'make test'"
+fi
 yes 'this is not a scene line' | head -n 10000000 >"$F/garbage.txt"
 run_fault "10 million lines of garbage" 1 "$F/garbage.txt"
 check "10 million lines of garbage: 20 errors, then too many errors" \
     [ "$(grep -c ': error: unknown entry type' "$TMP/stderr")" -eq 20 ]
+# §4: paths in messages as given, control bytes as \xNN: one message, one line
+P=$(fresh ctlpath)
+name=$(printf 'bad\nname\001.txt')
+echo 'X 1 2 3' >"$P/$name"
+"$RT" -o "$P" "$P/$name" 2>"$TMP/stderr"
+rc=$?
+check "a scene path with a newline and a control byte: exit 1, one line, written \\x0a and \\x01" \
+    [ $rc -eq 1 -a "$(wc -l <"$TMP/stderr")" -eq 1 -a \
+      "$(cat "$TMP/stderr")" = "$P/bad\\x0aname\\x01.txt:1: error: unknown entry type 'X' (expected G, C, M, L, S or T)" ]
+out=$(printf '%s/no\nsuch\033dir' "$P")
+"$RT" -o "$out" "$S1" 2>"$TMP/stderr"
+rc=$?
+check "an output directory with a newline and ESC that cannot be written: exit 1, one line, \\x0a and \\x1b" \
+    [ $rc -eq 1 -a "$(wc -l <"$TMP/stderr")" -eq 1 -a \
+      "$(cat "$TMP/stderr")" = "$S1: error: cannot write $P/no\\x0asuch\\x1bdir/p01_single_sphere_0.ppm: No such file or directory" ]
+
 O=$(fresh fault-out)
 chmod 555 "$O"
 if [ "$(id -u)" = 0 ]; then ro=/proc; else ro=$O; fi

@@ -13,8 +13,8 @@ FUZZ_LIMITS  = -max_len=65536 -timeout=10 -rss_limit_mb=2048
 FUZZ_OPTS    = $(FUZZ_LIMITS) -dict=tests/fuzz/scene.dict \
                -artifact_prefix=tests/fuzz/artifacts/ -print_final_stats=1
 
-FUZZ_SOURCES = scene.c scene_lex.c scene_read.c mem.c par.c
-tests/fuzz/fuzz_scene: tests/fuzz/fuzz_scene.c tests/same_scene.h $(FUZZ_SOURCES) scene.h scene_impl.h mem.h par.h vec.h
+FUZZ_SOURCES = scene.c scene_lex.c scene_read.c diag.c mem.c par.c
+tests/fuzz/fuzz_scene: tests/fuzz/fuzz_scene.c tests/same_scene.h $(FUZZ_SOURCES) diag.h scene.h scene_impl.h mem.h par.h vec.h
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -I. -o $@ tests/fuzz/fuzz_scene.c $(FUZZ_SOURCES) -lm -lpthread
 
 fuzz: tests/fuzz/fuzz_scene
