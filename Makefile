@@ -3,9 +3,9 @@ CC      ?= cc
 CFLAGS  ?= -O2
 override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
-OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o par.o
-LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o par.o
-TESTS    = tests/test_scene tests/test_trace tests/test_mem
+OBJS     = raytracer.o scene.o grid.o trace.o ppm.o png.o mem.o par.o
+LIBOBJS  = scene.o grid.o trace.o ppm.o png.o mem.o par.o
+TESTS    = tests/test_scene tests/test_trace tests/test_mem tests/test_png
 TOOLS    = tests/ppmdiff
 
 all: raytracer
@@ -18,11 +18,12 @@ scene.o: scene.c mem.h par.h scene.h vec.h
 grid.o: grid.c grid.h mem.h par.h scene.h vec.h
 trace.o: trace.c trace.h grid.h scene.h vec.h
 ppm.o: ppm.c ppm.h
+png.o: png.c png.h par.h
 mem.o: mem.c mem.h
 par.o: par.c par.h
 
 # -Wshadow: a test's own nfail or ncheck would hide check.h's counters
-tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h
+tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h png.h
 	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
 
 tests/ppmdiff: tests/ppmdiff.c

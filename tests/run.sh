@@ -32,7 +32,7 @@ solid_ppm() {
     while [ $n -gt 0 ]; do printf "$px"; n=$((n - 1)); done
 }
 
-UNITS="test_scene test_trace test_mem"
+UNITS="test_scene test_trace test_mem test_png"
 for tool in "$DIFF" $(for u in $UNITS; do echo "$T/$u"; done); do
     [ -x "$tool" ] || { echo "FAIL $tool is not built: run 'make test'"; exit 1; }
 done
@@ -68,6 +68,37 @@ for s in $SCENES; do
     ngot=$(ls "$REF"/"$stem"_*.ppm 2>/dev/null | wc -l)
     [ "$ngot" -eq "$nexp" ] || fail "images of $stem" "$ngot written, $nexp expected"
 done
+
+# ------------------------------------------------------------- PNG (§9)
+# The encoder's images read back by netpbm's pngtopnm, a decoder written
+# elsewhere: exactly the pixels encoded. The edge cases (one pixel, one row,
+# one column, a 2^14-wide row, one colour, noise, far repeats) come from
+# test_png, which writes each image beside its PNG; then every reference image.
+if command -v pngtopnm >/dev/null 2>&1; then
+    P=$(fresh png)
+    if "$T/test_png" --write "$P"; then
+        for f in "$P"/*.ppm; do
+            b=${f%.ppm}
+            pngtopnm "$b.png" >"$b.back" 2>"$TMP/stderr"
+            check "png $(basename "$b") ($(wc -c <"$b.png") bytes): pngtopnm gives back its pixels" \
+                cmp -s "$b.back" "$f"
+        done
+    else
+        fail "png: test_png --write $P"
+    fi
+    ok=1
+    for e in "$T"/expected/*.ppm; do
+        b=$P/$(basename "$e" .ppm)
+        if ! "$T/test_png" --encode -j 2 "$e" "$b.png" || ! pngtopnm "$b.png" >"$b.back" 2>/dev/null ||
+            ! cmp -s "$b.back" "$e"; then
+            ok=0
+            fail "png of $(basename "$e"): pngtopnm does not give back its pixels"
+        fi
+    done
+    check "png: every reference image through pngtopnm, the same pixels" [ $ok = 1 ]
+else
+    echo "skip png: pngtopnm is not installed (netpbm)"
+fi
 
 # ---------------------------------------- same bytes: threads, brute force
 # §2: the output is a pure function of the scene; the grid answers exactly
