@@ -6,9 +6,8 @@ LDLIBS   = -lm -lpthread
 OBJS     = raytracer.o scene.o grid.o trace.o ppm.o png.o mem.o par.o
 LIBOBJS  = scene.o grid.o trace.o ppm.o png.o mem.o par.o
 TESTS    = tests/test_scene tests/test_trace tests/test_mem tests/test_png
-TOOLS    = tests/ppmdiff
 
-all: raytracer
+all: raytracer ppmdiff
 
 raytracer: $(OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(OBJS) $(LDLIBS)
@@ -26,10 +25,10 @@ par.o: par.c par.h
 tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h png.h
 	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
 
-tests/ppmdiff: tests/ppmdiff.c
-	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/ppmdiff.c $(LDLIBS)
+ppmdiff: ppmdiff.c
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ ppmdiff.c -lm
 
-test: raytracer $(TESTS) $(TOOLS)
+test: raytracer ppmdiff $(TESTS)
 	sh tests/run.sh ./raytracer
 
 # The whole test loop again in build directories of their own, so the normal
@@ -72,7 +71,7 @@ include bench/Makefile.inc
 include tests/fuzz/Makefile.inc
 
 clean:
-	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss tests/fuzz/fuzz_scene
+	rm -f raytracer ppmdiff $(OBJS) $(TESTS) bench/gen bench/rss tests/fuzz/fuzz_scene
 	rm -rf build
 
 .PHONY: all test clean sanitize tsan portable valgrind FORCE

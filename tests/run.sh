@@ -5,13 +5,13 @@
 #
 # One line per case ("ok" or "FAIL"), then "N passed, N failed"; exit 1 on
 # any failure. Needs a POSIX shell, cmp and the programs `make test` builds
-# (tests/ppmdiff and the unit tests of UNITS). SKIP_ULIMIT_V=1 skips
+# (ppmdiff beside the raytracer, and the unit tests of UNITS). SKIP_ULIMIT_V=1 skips
 # the cases run under `ulimit -v` (sanitizers cannot start there).
 
 RT=${1:-./raytracer}
 case $RT in /*) ;; *) RT=$(pwd)/$RT ;; esac
 T=$(cd "$(dirname "$0")" && pwd)
-DIFF=$T/ppmdiff
+DIFF=$(dirname "$RT")/ppmdiff
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/rt-test.XXXXXX") || exit 1
 trap 'rm -rf "$TMP"' EXIT
 trap 'exit 1' INT TERM
@@ -99,6 +99,79 @@ if command -v pngtopnm >/dev/null 2>&1; then
 else
     echo "skip png: pngtopnm is not installed (netpbm)"
 fi
+
+# --------------------------------------------------------- ppmdiff (§9)
+# Images written here by printf, with known differences. A (P3, comments in
+# the header) against B: pixel 0 equal, pixel 1 red +3, pixel 2 green -1,
+# pixel 3 blue +10. So max=10; with T=2 pixels 1 and 3 are bad: 2 of 4 =
+# 50%; squared differences 9 + 1 + 100 = 110 over 12 channels, PSNR =
+# 10 log10(255^2 / (110/12)) = 10 log10(7093.6) = 38.51 dB.
+D=$(fresh ppmdiff)
+printf 'P3\n# a comment\n2 2 # another\n255\n10 20 30  40 50 60\n70 80 90  100 110 120\n' >"$D/a.ppm"
+printf 'P3 2 2 255 10 20 30 43 50 60 70 79 90 100 110 130' >"$D/b.ppm"
+printf 'P6\n2 2\n255\n\012\024\036\050\062\074\106\120\132\144\156\170' >"$D/a6.ppm"
+printf 'P6\n1 4\n255\n\012\024\036\050\062\074\106\120\132\144\156\170' >"$D/a14.ppm"
+# pd NAME WANT-EXIT WANT-STDOUT ARGS...: stdout exactly WANT, nothing on stderr
+pd() {
+    name=$1 want_rc=$2 want_out=$3
+    shift 3
+    "$DIFF" "$@" >"$TMP/stdout" 2>"$TMP/stderr"
+    rc=$?
+    check "ppmdiff $name: exit $want_rc, '$want_out'" \
+        [ $rc -eq "$want_rc" -a "$(cat "$TMP/stdout")" = "$want_out" -a ! -s "$TMP/stderr" ]
+}
+pd "A vs B" 1 "max=10 bad=2 (50.0000%) psnr=38.51 dB" "$D/a.ppm" "$D/b.ppm"
+pd "B vs A (symmetric)" 1 "max=10 bad=2 (50.0000%) psnr=38.51 dB" "$D/b.ppm" "$D/a.ppm"
+pd "--max-bad 0.5: 2 of 4 pass" 0 "max=10 bad=2 (50.0000%) psnr=38.51 dB" --max-bad 0.5 "$D/a.ppm" "$D/b.ppm"
+pd "--max-bad=0.49: 2 of 4 fail" 1 "max=10 bad=2 (50.0000%) psnr=38.51 dB" --max-bad=0.49 "$D/a.ppm" "$D/b.ppm"
+pd "--tol 3: only pixel 3 bad" 1 "max=10 bad=1 (25.0000%) psnr=38.51 dB" --tol 3 "$D/a.ppm" "$D/b.ppm"
+pd "--tol=10: none bad" 0 "max=10 bad=0 (0.0000%) psnr=38.51 dB" --tol=10 "$D/a.ppm" "$D/b.ppm"
+pd "P3 vs P6 of the same pixels" 0 "max=0 bad=0 (0.0000%) psnr=inf dB" "$D/a.ppm" "$D/a6.ppm"
+pd "size mismatch" 1 "size 2x2 vs 1x4" "$D/a6.ppm" "$D/a14.ppm"
+# --diff: bad pixels red; the others A's grey (77 R + 150 G + 29 B) / 256 / 3:
+# pixel 0 (10 20 30) -> 4640 / 256 = 18 -> 6; pixel 2 (70 80 90) -> 78 -> 26
+pd "--diff" 1 "max=10 bad=2 (50.0000%) psnr=38.51 dB" --diff "$D/d.ppm" "$D/a.ppm" "$D/b.ppm"
+printf 'P6\n2 2\n255\n\006\006\006\377\000\000\032\032\032\377\000\000' >"$D/want_d.ppm"
+check "ppmdiff --diff: red where bad, dimmed grey elsewhere" cmp -s "$D/d.ppm" "$D/want_d.ppm"
+"$DIFF" --help >"$TMP/stdout" 2>"$TMP/stderr"
+rc=$?
+check "ppmdiff --help: usage on stdout, exit 0" \
+    [ $rc -eq 0 -a ! -s "$TMP/stderr" -a "$(grep -c -e --tol -e --max-bad -e --diff "$TMP/stdout")" -ge 3 ]
+# bad input: exit 2, a message naming the file, nothing on stdout
+printf 'P6\n2 2\n255\n\012\024\036\050\062' >"$D/truncated.ppm"
+printf 'P6\n1 1\n65535\n\000\001\000\002\000\003' >"$D/deep.ppm"
+printf 'P5\n2 2\n255\n\001\002\003\004' >"$D/gray.pgm"
+printf 'P3 1 1 255 1 2 256' >"$D/big_value.ppm"
+printf 'P3 1 2 255 1 2 3 4 5' >"$D/short_plain.ppm"
+printf 'P6\n2 2\n255\n\012\024\036\050\062\074\106\120\132\144\156\170\000' >"$D/long.ppm"
+printf 'P6\n0 2\n255\n' >"$D/zero_width.ppm"
+printf 'P6\n2x2\n255\n' >"$D/bad_header.ppm"
+: >"$D/empty.ppm"
+for f in truncated.ppm deep.ppm gray.pgm big_value.ppm short_plain.ppm long.ppm zero_width.ppm \
+         bad_header.ppm empty.ppm . no_such.ppm; do
+    "$DIFF" "$D/a6.ppm" "$D/$f" >"$TMP/stdout" 2>"$TMP/stderr"
+    rc=$?
+    check "ppmdiff bad file '$f': exit 2, '$D/$f: error: ...'" \
+        [ $rc -eq 2 -a ! -s "$TMP/stdout" -a "$(grep -c "^$D/$f: error: " "$TMP/stderr")" -eq 1 ]
+done
+for bad in "--tol -1" "--tol 256" "--tol x" "--tol 1.5" "--tol" "--max-bad 2" "--max-bad x" \
+           "--max-bad -0.1" "--max-bad=" "--diff=" "--bogus" "-t 2"; do
+    # shellcheck disable=SC2086
+    "$DIFF" $bad "$D/a.ppm" "$D/b.ppm" >"$TMP/stdout" 2>"$TMP/stderr"
+    rc=$?
+    check "ppmdiff usage error '$bad': exit 2, a message, nothing on stdout" \
+        [ $rc -eq 2 -a -s "$TMP/stderr" -a ! -s "$TMP/stdout" ]
+done
+"$DIFF" "$D/a.ppm" >/dev/null 2>&1
+rc=$?
+check "ppmdiff with one image: exit 2" [ $rc -eq 2 ]
+"$DIFF" "$D/a.ppm" "$D/b.ppm" "$D/a6.ppm" >/dev/null 2>&1
+rc=$?
+check "ppmdiff with three images: exit 2" [ $rc -eq 2 ]
+"$DIFF" --diff "$TMP/no/such/dir/d.ppm" "$D/a.ppm" "$D/b.ppm" >/dev/null 2>"$TMP/stderr"
+rc=$?
+check "ppmdiff --diff into a missing directory: exit 2, the path named" \
+    [ $rc -eq 2 -a "$(grep -c "$TMP/no/such/dir/d.ppm" "$TMP/stderr")" -eq 1 ]
 
 # ---------------------------------------- same bytes: threads, brute force
 # §2: the output is a pure function of the scene; the grid answers exactly
