@@ -5,12 +5,12 @@ override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
 GRIDOBJS = grid_build.o grid_place.o grid_order.o grid_walk.o grid_bundle.o
 SCENE_OBJS = scene.o scene_lex.o scene_read.o
-OBJS     = raytracer.o $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o mem.o par.o diag.o
-LIBOBJS  = $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o mem.o par.o diag.o
-TESTS    = tests/test_scene tests/test_trace tests/test_mem
-TOOLS    = tests/ppmdiff tests/raytracer_hooks
+OBJS     = raytracer.o $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
+LIBOBJS  = $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
+TESTS    = tests/test_scene tests/test_trace tests/test_mem tests/test_png
+TOOLS    = tests/raytracer_hooks
 
-all: raytracer
+all: raytracer ppmdiff
 
 raytracer: $(OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(OBJS) $(LDLIBS)
@@ -27,12 +27,13 @@ grid_walk.o: grid_walk.c grid_walk.h grid_impl.h kernel.h $(GRID_H)
 grid_bundle.o: grid_bundle.c grid_walk.h grid_impl.h kernel.h $(GRID_H)
 trace.o: trace.c trace.h grid.h scene.h vec.h
 ppm.o: ppm.c ppm.h
+png.o: png.c png.h par.h
 mem.o: mem.c mem.h
 par.o: par.c par.h
 diag.o: diag.c diag.h
 
 # -Wshadow: a test's own nfail or ncheck would hide check.h's counters
-tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h grid_impl.h kernel.h
+tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h grid_impl.h kernel.h png.h
 	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
 
 # the program with the reader's test hooks (scene_read.c, SCENE_TEST_HOOKS),
@@ -43,10 +44,10 @@ HOOK_OBJS = $(filter-out scene_read.o,$(OBJS)) tests/scene_read_hooks.o
 tests/raytracer_hooks: $(HOOK_OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(HOOK_OBJS) $(LDLIBS)
 
-tests/ppmdiff: tests/ppmdiff.c
-	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/ppmdiff.c $(LDLIBS)
+ppmdiff: ppmdiff.c
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ ppmdiff.c -lm
 
-test: raytracer $(TESTS) $(TOOLS)
+test: raytracer ppmdiff $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer
 
 # The whole test loop again in build directories of their own, so the normal
@@ -89,7 +90,7 @@ include bench/Makefile.inc
 include tests/fuzz/Makefile.inc
 
 clean:
-	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) tests/scene_read_hooks.o bench/gen bench/rss tests/fuzz/fuzz_scene
+	rm -f raytracer ppmdiff $(OBJS) $(TESTS) $(TOOLS) tests/scene_read_hooks.o bench/gen bench/rss tests/fuzz/fuzz_scene
 	rm -rf build
 
 .PHONY: all test clean sanitize tsan portable valgrind FORCE
