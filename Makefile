@@ -6,7 +6,7 @@ LDLIBS   = -lm -lpthread
 OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o par.o
 LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o par.o
 TESTS    = tests/test_scene tests/test_trace tests/test_mem
-TOOLS    = tests/ppmdiff
+TOOLS    = tests/ppmdiff tests/waitsig tests/raytracer_hooks
 
 all: raytracer
 
@@ -27,6 +27,17 @@ tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h
 
 tests/ppmdiff: tests/ppmdiff.c
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/ppmdiff.c $(LDLIBS)
+
+tests/waitsig: tests/waitsig.c
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/waitsig.c
+
+# the program with ppm.c's test hook (RAYTRACER_TEST_HOLD), for the signal
+# cases of run.sh; never installed, never the program tested otherwise
+HOOK_OBJS = raytracer.o tests/ppm_hooks.o scene.o grid.o trace.o mem.o par.o
+tests/ppm_hooks.o: ppm.c ppm.h
+	$(CC) $(CFLAGS) -DPPM_TEST_HOOKS -c -o $@ ppm.c
+tests/raytracer_hooks: $(HOOK_OBJS)
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(HOOK_OBJS) $(LDLIBS)
 
 test: raytracer $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer
@@ -71,7 +82,7 @@ include bench/Makefile.inc
 include tests/fuzz/Makefile.inc
 
 clean:
-	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) bench/gen bench/rss tests/fuzz/fuzz_scene
+	rm -f raytracer $(OBJS) $(TESTS) $(TOOLS) tests/ppm_hooks.o bench/gen bench/rss tests/fuzz/fuzz_scene
 	rm -rf build
 
 .PHONY: all test clean sanitize tsan portable valgrind FORCE

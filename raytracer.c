@@ -5,9 +5,11 @@
 #include <limits.h>
 #include <pthread.h>
 #include <signal.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -26,11 +28,37 @@
 
 enum { EXIT_OK = 0, EXIT_FAIL = 1, EXIT_USAGE = 2 };
 
+/* An item of --camera's LIST: the indices LO to HI; RANGE if written A:B. */
+typedef struct CamItem {
+    int32_t lo, hi;
+    int     range;
+} CamItem;
+
 typedef struct Options {
     int         threads;
     const char *outdir;
     int         quiet, stats, brute;
+    CamItem    *cam_items;              /* --camera as given; NULL: every camera */
+    size_t      ncam_items;
+    CamItem    *cam_set;                /* the same sorted, overlaps merged */
+    size_t      ncam_set;
 } Options;
+
+/* §2: an image this call has written, by its directory's device and inode
+ * and its file name (PATH + BASE), and the scene it is an image of. */
+typedef struct Written {
+    dev_t       dev;
+    ino_t       ino;
+    char       *path;                   /* malloc'd; NULL: a free slot */
+    size_t      base;
+    const char *scene;
+} Written;
+
+/* Open addressing, linear probing, at most half full. */
+typedef struct WrittenSet {
+    Written *slot;
+    size_t   cap, n;
+} WrittenSet;
 
 /* The worker threads, started once and given one camera after another. */
 typedef struct Pool {
@@ -67,6 +95,8 @@ static void usage(FILE *f)
           "                         write the images into DIR instead of beside the scene\n"
           "  -q, --quiet            print nothing but errors\n"
           "      --stats            timing lines on stderr\n"
+          "      --camera LIST      only the cameras of LIST: indices and ranges A:B,\n"
+          "                         comma-separated (--camera 0,3,10:12; --camera=-4)\n"
           "  -h, --help             this help\n"
           "      --version          the version\n"
           "  --                     end of options\n"
@@ -75,10 +105,13 @@ static void usage(FILE *f)
           f);
 }
 
-static int usage_error(const char *fmt, const char *arg)
+static int usage_error(const char *fmt, ...)
 {
+    va_list ap;
     fputs("raytracer: error: ", stderr);
-    fprintf(stderr, fmt, arg);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
     fputs("\nTry 'raytracer --help'.\n", stderr);
     return EXIT_USAGE;
 }
@@ -95,20 +128,111 @@ static int parse_threads(const char *s, int *out)
     return 0;
 }
 
-/* The value of option ARGV[*I] if it is SHORT or LONG: "-j 4", "-j4",
- * "--threads 4", "--threads=4". Returns 1 and *val, 0 if it is another
- * option, -1 if the value is missing. */
+/* §9 --camera: a number of LIST at *P, an optional sign and decimal
+ * digits; 0 and *P past it, -1 if there is none, -2 if it does not fit 32
+ * bits. */
+static int parse_index(const char **p, int32_t *v)
+{
+    const char *s = *p;
+    int neg = 0, ndig = 0;
+    int64_t x = 0;
+    if (*s == '+' || *s == '-') neg = *s++ == '-';
+    for (; *s >= '0' && *s <= '9'; s++, ndig++)
+        if (x <= (int64_t)1 << 32) x = x * 10 + (*s - '0');     /* stays out of range */
+    if (ndig == 0) return -1;
+    if (neg) x = -x;
+    if (x < INT32_MIN || x > INT32_MAX) return -2;
+    *v = (int32_t)x;
+    *p = s;
+    return 0;
+}
+
+static int by_lo(const void *a, const void *b)
+{
+    const CamItem *x = a, *y = b;
+    return x->lo < y->lo ? -1 : x->lo > y->lo;
+}
+
+/* §9 --camera LIST into opt->cam_items and, sorted and merged, cam_set.
+ * Returns 0, or the exit status after a message (a malformed LIST is a
+ * usage error). */
+static int parse_cameras(const char *list, Options *opt)
+{
+    size_t n = 1, k, m;
+    const char *p = list, *item;
+    CamItem *it, *set;
+    for (item = list; *item != '\0'; item++) n += *item == ',';
+    it = malloc(n * sizeof *it);
+    set = malloc(n * sizeof *set);
+    if (it == NULL || set == NULL) {
+        free(it);
+        free(set);
+        fputs("raytracer: error: out of memory\n", stderr);
+        return EXIT_FAIL;
+    }
+    for (k = 0; k < n; k++) {
+        int r;
+        item = p;
+        if (*list == '\0') {
+            free(it);
+            free(set);
+            return usage_error("--camera: an empty list");
+        }
+        r = parse_index(&p, &it[k].lo);
+        it[k].hi = it[k].lo;
+        it[k].range = r == 0 && *p == ':';
+        if (it[k].range) {
+            p++;
+            r = parse_index(&p, &it[k].hi);
+        }
+        if (r == 0 && *p != ',' && *p != '\0') r = -1;
+        if (r == 0 && it[k].lo > it[k].hi) r = -3;
+        if (r != 0) {
+            size_t len = strcspn(item, ",");
+            free(it);
+            free(set);
+            if (len == 0) return usage_error("--camera '%s': an empty item", list);
+            if (r == -2) return usage_error("--camera '%s': '%.*s' is out of the 32-bit range",
+                                            list, (int)len, item);
+            if (r == -3) return usage_error("--camera '%s': the range '%.*s' ends before it starts",
+                                            list, (int)len, item);
+            return usage_error("--camera '%s': expected an index or a range A:B, found '%.*s'",
+                               list, (int)len, item);
+        }
+        p++;                                    /* past ',' or the end */
+    }
+    memcpy(set, it, n * sizeof *it);
+    qsort(set, n, sizeof *set, by_lo);
+    for (m = 0, k = 1; k < n; k++) {            /* merge overlapping or adjacent */
+        if ((int64_t)set[k].lo <= (int64_t)set[m].hi + 1) {
+            if (set[k].hi > set[m].hi) set[m].hi = set[k].hi;
+        } else {
+            set[++m] = set[k];
+        }
+    }
+    free(opt->cam_items);                       /* given twice: the last counts */
+    free(opt->cam_set);
+    opt->cam_items = it;
+    opt->ncam_items = n;
+    opt->cam_set = set;
+    opt->ncam_set = m + 1;
+    return EXIT_OK;
+}
+
+/* The value of option ARGV[*I] if it is SHORT (NULL: none) or LONG: "-j 4",
+ * "-j4", "--threads 4", "--threads=4". Returns 1 and *val, 0 if it is
+ * another option, -1 if the value is missing. */
 static int option_value(int argc, char **argv, int *i, const char *shrt, const char *lng,
                         const char **val)
 {
     const char *a = argv[*i];
     size_t n = strlen(lng);
-    if (strcmp(a, shrt) == 0 || strcmp(a, lng) == 0) {
+    if ((shrt != NULL && strcmp(a, shrt) == 0) || strcmp(a, lng) == 0) {
         if (*i + 1 >= argc) return -1;
         *val = argv[++*i];
         return 1;
     }
-    if (strncmp(a, shrt, 2) == 0 && a[2] != '\0') {
+    if (shrt != NULL && strncmp(a, shrt, 2) == 0 && a[2] != '\0') {
         *val = a + 2;
         return 1;
     }
@@ -162,8 +286,15 @@ static int parse_options(int argc, char **argv, Options *opt)
         r = option_value(argc, argv, &i, "-o", "--output-dir", &val);
         if (r < 0) return -1 - usage_error("option '%s' needs a directory", a);
         if (r > 0) {
-            if (*val == '\0') return -1 - usage_error("empty output directory%s", "");
+            if (*val == '\0') return -1 - usage_error("empty output directory");
             opt->outdir = val;
+            continue;
+        }
+        /* §9: always takes its argument, so "--camera -4" selects camera -4 */
+        r = option_value(argc, argv, &i, NULL, "--camera", &val);
+        if (r < 0) return -1 - usage_error("option '%s' needs a list of cameras", a);
+        if (r > 0) {
+            if ((r = parse_cameras(val, opt)) != EXIT_OK) return -1 - r;
             continue;
         }
         return -1 - usage_error("unknown option '%s'", a);
@@ -171,10 +302,10 @@ static int parse_options(int argc, char **argv, Options *opt)
     return i;
 }
 
-/* §2: <stem>_<index>.ppm, the stem being the scene path without the
+/* §2: <stem>_<index><EXT>, the stem being the scene path without the
  * extension of its basename (a leading dot is no extension); with DIR, the
  * stem's basename inside DIR. NULL when out of memory. */
-static char *output_path(const char *scene, const char *dir, int32_t index)
+static char *output_path(const char *scene, const char *dir, int32_t index, const char *ext)
 {
     const char *base = strrchr(scene, '/'), *dot;
     size_t stem_len, n;
@@ -184,18 +315,209 @@ static char *output_path(const char *scene, const char *dir, int32_t index)
     stem_len = dot && dot != base ? (size_t)(dot - scene) : strlen(scene);
     if (dir != NULL) {
         size_t dl = strlen(dir), bl = stem_len - (size_t)(base - scene);
-        n = dl + 1 + bl + 16;
+        n = dl + 1 + bl + 16 + strlen(ext);
         out = malloc(n);
         if (out == NULL) return NULL;
-        snprintf(out, n, "%s%s%.*s_%ld.ppm", dir, dl > 0 && dir[dl - 1] == '/' ? "" : "/",
-                 (int)bl, base, (long)index);
+        snprintf(out, n, "%s%s%.*s_%ld%s", dir, dl > 0 && dir[dl - 1] == '/' ? "" : "/",
+                 (int)bl, base, (long)index, ext);
     } else {
-        n = stem_len + 16;
+        n = stem_len + 16 + strlen(ext);
         out = malloc(n);
         if (out == NULL) return NULL;
-        snprintf(out, n, "%.*s_%ld.ppm", (int)stem_len, scene, (long)index);
+        snprintf(out, n, "%.*s_%ld%s", (int)stem_len, scene, (long)index, ext);
     }
     return out;
+}
+
+static size_t base_offset(const char *path)
+{
+    const char *slash = strrchr(path, '/');
+    return slash ? (size_t)(slash - path) + 1 : 0;
+}
+
+/* FNV-1a over the name, the device and inode folded in */
+static size_t written_hash(dev_t dev, ino_t ino, const char *name)
+{
+    uint64_t h = 14695981039346656037u ^ (uint64_t)dev * 0x9E3779B97F4A7C15u ^ (uint64_t)ino;
+    for (; *name != '\0'; name++) h = (h ^ (unsigned char)*name) * 1099511628211u;
+    return (size_t)(h ^ h >> 32);
+}
+
+/* The slot of (DEV, INO, NAME) in WS, or the free slot where it goes. */
+static Written *written_slot(const WrittenSet *ws, dev_t dev, ino_t ino, const char *name)
+{
+    size_t k = written_hash(dev, ino, name) & (ws->cap - 1);
+    for (;; k = (k + 1) & (ws->cap - 1)) {
+        Written *w = &ws->slot[k];
+        if (w->path == NULL ||
+            (w->dev == dev && w->ino == ino && strcmp(w->path + w->base, name) == 0))
+            return w;
+    }
+}
+
+/* Room for M more entries, so that adding them cannot fail: 0, or -1. */
+static int written_reserve(WrittenSet *ws, size_t m)
+{
+    WrittenSet big;
+    size_t k;
+    if (ws->n + m <= ws->cap / 2) return 0;
+    big.n = ws->n;
+    for (big.cap = 64; big.cap / 2 < ws->n + m; big.cap *= 2)
+        if (big.cap > SIZE_MAX / 4 / sizeof *big.slot) return -1;
+    big.slot = calloc(big.cap, sizeof *big.slot);
+    if (big.slot == NULL) return -1;
+    for (k = 0; k < ws->cap; k++) {
+        Written *w = &ws->slot[k];
+        if (w->path != NULL) *written_slot(&big, w->dev, w->ino, w->path + w->base) = *w;
+    }
+    free(ws->slot);
+    *ws = big;
+    return 0;
+}
+
+static void written_free(WrittenSet *ws)
+{
+    size_t k;
+    for (k = 0; k < ws->cap; k++) free(ws->slot[k].path);
+    free(ws->slot);
+    memset(ws, 0, sizeof *ws);
+}
+
+/* The images of one scene: the cameras selected, in file order, and the
+ * path of each camera's image. */
+typedef struct Plan {
+    uint32_t   *cam;
+    uint32_t    ncam;
+    char      **out;                    /* ncam paths; NULL once in the set */
+    struct stat dir;                    /* their directory */
+} Plan;
+
+static void plan_free(Plan *pl)
+{
+    uint32_t k;
+    for (k = 0; k < pl->ncam && pl->out != NULL; k++) free(pl->out[k]);
+    free(pl->out);
+    free(pl->cam);
+    memset(pl, 0, sizeof *pl);
+}
+
+/* §9: the first of the sorted camera indices IDX[0..N) that is >= V */
+static uint32_t lower_bound(const int32_t *idx, uint32_t n, int32_t v)
+{
+    uint32_t lo = 0, hi = n;
+    while (lo < hi) {
+        uint32_t mid = lo + (hi - lo) / 2;
+        if (idx[mid] < v) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo;
+}
+
+static int by_index(const void *a, const void *b)
+{
+    int32_t x = *(const int32_t *)a, y = *(const int32_t *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* §9: the cameras of SC that --camera selects into PL->cam. Each lone index
+ * must be a camera of the scene and each range must hold one; every item
+ * that fails gets its message. Returns 0, or -1 (ENOMEM or a failed item;
+ * the messages printed). */
+static int select_cameras(const char *path, const Scene *sc, const Options *opt, Plan *pl)
+{
+    int32_t *idx = NULL;
+    uint32_t c, n = sc->ncam;
+    size_t k;
+    int rc = -1;
+    pl->cam = malloc((n > 0 ? n : 1) * sizeof *pl->cam);
+    idx = malloc((n > 0 ? n : 1) * sizeof *idx);
+    if (pl->cam == NULL || idx == NULL) {
+        fprintf(stderr, "%s: error: out of memory\n", path);
+        goto out;
+    }
+    for (c = 0; c < n; c++) idx[c] = sc->cam[c].index;
+    qsort(idx, n, sizeof *idx, by_index);
+    rc = 0;
+    for (k = 0; k < opt->ncam_items; k++) {
+        const CamItem *it = &opt->cam_items[k];
+        uint32_t j = lower_bound(idx, n, it->lo);
+        if (j < n && idx[j] <= it->hi) continue;
+        if (it->range)
+            fprintf(stderr, "%s: error: no camera in %ld:%ld\n", path, (long)it->lo, (long)it->hi);
+        else
+            fprintf(stderr, "%s: error: no camera %ld\n", path, (long)it->lo);
+        rc = -1;
+    }
+    for (c = 0; c < n && rc == 0; c++) {
+        int32_t v = sc->cam[c].index;
+        int in = opt->cam_set == NULL;
+        if (!in) {      /* the last range of the set starting at or below v */
+            size_t lo = 0, hi = opt->ncam_set;
+            while (lo < hi) {
+                size_t mid = lo + (hi - lo) / 2;
+                if (opt->cam_set[mid].lo <= v) lo = mid + 1;
+                else hi = mid;
+            }
+            in = lo > 0 && v <= opt->cam_set[lo - 1].hi;
+        }
+        if (in) pl->cam[pl->ncam++] = c;
+    }
+out:
+    free(idx);
+    return rc;
+}
+
+/* Everything about SC's images that can fail before the grid is built: the
+ * cameras selected (§9), their paths, the directory (§1: an I/O error), and
+ * §2's collisions with the images WS holds. Returns 0, or -1 after a
+ * message. */
+static int plan_images(const char *path, const Scene *sc, const Options *opt,
+                       WrittenSet *ws, Plan *pl)
+{
+    uint32_t k;
+    memset(pl, 0, sizeof *pl);
+    if (select_cameras(path, sc, opt, pl) != 0) return -1;
+    if (pl->ncam == 0) return 0;
+    pl->out = calloc(pl->ncam, sizeof *pl->out);
+    if (pl->out == NULL || written_reserve(ws, pl->ncam) != 0) goto nomem;
+    for (k = 0; k < pl->ncam; k++) {
+        pl->out[k] = output_path(path, opt->outdir, sc->cam[pl->cam[k]].index, ".ppm");
+        if (pl->out[k] == NULL) goto nomem;
+    }
+    /* fail before the work, not after: the directory is the same for all */
+    if (ppm_check_dir(pl->out[0], &pl->dir) != 0) {
+        fprintf(stderr, "%s: error: cannot write %s: %s\n", path, pl->out[0], strerror(errno));
+        return -1;
+    }
+    for (k = 0; k < pl->ncam; k++) {
+        const char *name = pl->out[k] + base_offset(pl->out[k]);
+        const Written *w = written_slot(ws, pl->dir.st_dev, pl->dir.st_ino, name);
+        if (w->path != NULL) {
+            fprintf(stderr, "%s: error: %s is the same file as an image of %s; "
+                    "no image of this scene is written\n", path, pl->out[k], w->scene);
+            return -1;
+        }
+    }
+    return 0;
+nomem:
+    fprintf(stderr, "%s: error: out of memory\n", path);
+    return -1;
+}
+
+/* The image at PL->out[K], written, goes into WS (room reserved). */
+static void add_written(WrittenSet *ws, Plan *pl, uint32_t k, const char *scene)
+{
+    char *out = pl->out[k];
+    size_t base = base_offset(out);
+    Written *w = written_slot(ws, pl->dir.st_dev, pl->dir.st_ino, out + base);
+    if (w->path != NULL) return;
+    w->dev = pl->dir.st_dev;
+    w->ino = pl->dir.st_ino;
+    w->path = out;
+    w->base = base;
+    w->scene = scene;
+    ws->n++;
+    pl->out[k] = NULL;
 }
 
 /* Rows are taken TRACE_BAND at a time under the lock (§8), so the threads stay
@@ -313,20 +635,29 @@ static uint64_t render(Pool *pl, const Scene *sc, const Grid *g, const View *vie
     return rays;
 }
 
-/* One scene file: read, build, render each camera; the exit status. */
-static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool_up)
+/* One scene file: read, check its images' names, build, render each
+ * selected camera; the exit status. WS holds the images written so far. */
+static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool_up,
+                     WrittenSet *ws)
 {
     Scene sc;
     Grid g;
+    Plan plan;
     double t0 = now(), t1, t2;
     unsigned char *rgb = NULL;
-    uint32_t c;
+    uint32_t k;
     int status = EXIT_OK;
     int progress = !opt->quiet && isatty(STDERR_FILENO);
     if (scene_load(&sc, path, stderr, opt->quiet, opt->threads) != 0) return EXIT_FAIL;
     t1 = now();
+    if (plan_images(path, &sc, opt, ws, &plan) != 0) {
+        plan_free(&plan);
+        scene_free(&sc);
+        return EXIT_FAIL;
+    }
     if (grid_build(&g, &sc, opt->brute, opt->threads) != 0) {
         fprintf(stderr, "%s: error: cannot build the grid: %s\n", path, strerror(errno));
+        plan_free(&plan);
         scene_free(&sc);
         return EXIT_FAIL;
     }
@@ -335,7 +666,7 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
         fprintf(stderr, "stats: %s: parse=%.3fs build=%.3fs primitives=%lu cells=%lu refs=%lu subgrids=%lu\n",
                 path, t1 - t0, t2 - t1, (unsigned long)sc.nsph + sc.ntri, (unsigned long)g.ncells,
                 (unsigned long)g.nrefs, (unsigned long)g.nsub);
-    if (sc.ncam > 0) {
+    if (plan.ncam > 0) {
         rgb = mem_alloc((size_t)sc.width * (size_t)sc.height * 3);
         if (rgb == NULL) {
             fprintf(stderr, "%s: error: out of memory for a %ldx%ld image\n", path,
@@ -343,7 +674,7 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
             status = EXIT_FAIL;
         }
     }
-    if (sc.ncam > 0 && rgb != NULL && !*pool_up) {
+    if (plan.ncam > 0 && rgb != NULL && !*pool_up) {
         if (pool_start(pool, opt->threads) != 0) {
             fprintf(stderr, "%s: error: cannot start threads: %s\n", path, strerror(errno));
             status = EXIT_FAIL;
@@ -353,38 +684,28 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
             *pool_up = 1;
         }
     }
-    for (c = 0; c < sc.ncam && rgb != NULL; c++) {
+    for (k = 0; k < plan.ncam && rgb != NULL; k++) {
+        const Camera *cam = &sc.cam[plan.cam[k]];
         View view;
-        char *out = output_path(path, opt->outdir, sc.cam[c].index);
         double r0, r1;
         uint64_t rays;
-        if (out == NULL) {
-            fprintf(stderr, "%s: error: out of memory\n", path);
-            status = EXIT_FAIL;
-            break;
-        }
-        /* fail before the work, not after: the directory is the same for all */
-        if (c == 0 && ppm_check_dir(out) != 0) {
-            fprintf(stderr, "%s: error: cannot write %s: %s\n", path, out, strerror(errno));
-            status = EXIT_FAIL;
-            free(out);
-            break;
-        }
-        view_init(&view, &sc, &sc.cam[c]);
+        view_init(&view, &sc, cam);
         r0 = now();
         rays = render(pool, &sc, &g, &view, rgb, progress, path);
         r1 = now();
-        if (ppm_write(out, sc.width, sc.height, rgb) != 0) {
-            fprintf(stderr, "%s: error: cannot write %s: %s\n", path, out, strerror(errno));
+        if (ppm_write(plan.out[k], sc.width, sc.height, rgb) == 0) {
+            add_written(ws, &plan, k, path);
+        } else {
+            fprintf(stderr, "%s: error: cannot write %s: %s\n", path, plan.out[k], strerror(errno));
             status = EXIT_FAIL;
         }
         if (opt->stats)
             fprintf(stderr, "stats: %s camera %ld: %ldx%ld rays=%llu render=%.3fs %.2f Mrays/s\n",
-                    path, (long)sc.cam[c].index, (long)sc.width, (long)sc.height,
+                    path, (long)cam->index, (long)sc.width, (long)sc.height,
                     (unsigned long long)rays, r1 - r0, r1 > r0 ? rays / (r1 - r0) * 1e-6 : 0.0);
-        free(out);
     }
     mem_free(rgb);
+    plan_free(&plan);
     grid_free(&g);
     scene_free(&sc);
 
@@ -395,16 +716,33 @@ int main(int argc, char **argv)
 {
     Options opt;
     Pool pool;
+    WrittenSet written;
     int first = parse_options(argc, argv, &opt), i, status = EXIT_OK, pool_up = 0;
-    if (first < 0) return -1 - first;
-
-    if (first >= argc) return usage_error("no scene file given%s", "");
+    if (first < 0 || first >= argc) {
+        free(opt.cam_items);
+        free(opt.cam_set);
+        if (first < 0) return -1 - first;
+        return usage_error("no scene file given");
+    }
     /* §2: a file size limit is a write error (EFBIG), not a signal */
     signal(SIGXFSZ, SIG_IGN);
+    /* §2: before any thread starts, so that all of them leave the signals
+     * to the one that removes the temporary files */
+    if (ppm_signals_start() != 0) {
+        fprintf(stderr, "raytracer: error: cannot start the signal thread: %s\n", strerror(errno));
+        free(opt.cam_items);
+        free(opt.cam_set);
+        return EXIT_FAIL;
+    }
+    memset(&written, 0, sizeof written);
     for (i = first; i < argc; i++) {
-        int s = run_scene(argv[i], &opt, &pool, &pool_up);
+        int s = run_scene(argv[i], &opt, &pool, &pool_up, &written);
         if (s > status) status = s;
     }
     if (pool_up) pool_stop(&pool);
+    written_free(&written);
+    free(opt.cam_items);
+    free(opt.cam_set);
+    ppm_signals_stop();
     return status;
 }

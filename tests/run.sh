@@ -33,7 +33,7 @@ solid_ppm() {
 }
 
 UNITS="test_scene test_trace test_mem"
-for tool in "$DIFF" $(for u in $UNITS; do echo "$T/$u"; done); do
+for tool in "$DIFF" "$T/waitsig" "$T/raytracer_hooks" $(for u in $UNITS; do echo "$T/$u"; done); do
     [ -x "$tool" ] || { echo "FAIL $tool is not built: run 'make test'"; exit 1; }
 done
 
@@ -150,7 +150,7 @@ S2=$T/scenes/p25_no_final_newline.txt
 "$RT" --help >"$TMP/stdout" 2>"$TMP/stderr"
 rc=$?
 check "--help: usage on stdout, exit 0" [ $rc -eq 0 -a ! -s "$TMP/stderr" -a -s "$TMP/stdout" ]
-check "--help names every option" sh -c "for o in -j --threads -o --output-dir -q --quiet --stats -h --help --version; do grep -q -e \"\$o\" '$TMP/stdout' || exit 1; done"
+check "--help names every option" sh -c "for o in -j --threads -o --output-dir -q --quiet --stats --camera -h --help --version; do grep -q -e \"\$o\" '$TMP/stdout' || exit 1; done"
 "$RT" -h >"$TMP/stdout2"
 check "-h = --help" cmp -s "$TMP/stdout" "$TMP/stdout2"
 "$RT" --version >"$TMP/stdout" 2>"$TMP/stderr"
@@ -251,6 +251,159 @@ O=$(fresh replace)
 printf 'old' >"$O/p01_single_sphere_0.ppm"
 "$RT" -o "$O" "$S1" && cmp -s "$O/p01_single_sphere_0.ppm" "$REF/p01_single_sphere_0.ppm"
 check "an existing image is replaced" [ $? -eq 0 ]
+
+# §2 temporary names: short (.rt-PID-K.tmp), so an image name of any legal
+# length can be written; stems giving image names of 241, 247 and 255 bytes
+O=$(fresh namemax)
+for len in 241 247 255; do
+    stem=$(awk -v n=$((len - 6)) 'BEGIN { while (n-- > 0) printf "n"; }')
+    cp "$S1" "$O/$stem.txt"
+    "$RT" "$O/$stem.txt" 2>"$TMP/stderr"
+    rc=$?
+    cmp -s "$O/${stem}_0.ppm" "$REF/p01_single_sphere_0.ppm"
+    same=$?
+    check "an image name of $len bytes (NAME_MAX 255) is written, no temporary left" \
+        [ $rc -eq 0 -a $same -eq 0 -a ! -s "$TMP/stderr" -a "$(ls -A "$O" | grep -c tmp)" -eq 0 ]
+    rm -f "$O/$stem.txt" "$O/${stem}_0.ppm"
+done
+
+# §2 signals: SIGINT, SIGTERM or SIGHUP while an image is written remove
+# its temporary file, and the program dies of that signal. The test build
+# (raytracer_hooks) holds its first temporary file open and writes its PID
+# to a marker then, so each signal is sent inside that window; waitsig
+# tells death by the signal from an exit status.
+HOOKS=$T/raytracer_hooks
+# sig_case SIG OLD ARGS...: SIG inside the window; OLD 1: an image there before
+sig_case() {
+    sig=$1 old=$2
+    shift 2
+    O=$(fresh sig)
+    rm -f "$TMP/marker"
+    [ "$old" = 1 ] && printf 'old' >"$O/p01_single_sphere_0.ppm"
+    RAYTRACER_TEST_HOLD=$TMP/marker "$T/waitsig" "$HOOKS" -q -o "$O" "$@" "$S1" \
+        >"$TMP/how" 2>"$TMP/stderr" &
+    w=$!
+    n=0
+    while [ ! -s "$TMP/marker" ] && [ $n -lt 1000 ]; do sleep 0.01; n=$((n + 1)); done
+    held=$(ls -A "$O" | grep -c '^\.rt-[0-9]*-0\.tmp$')
+    [ -s "$TMP/marker" ] && kill -"$sig" "$(cat "$TMP/marker")"
+    wait $w
+    what="SIG$sig while the image is written"
+    if [ "$old" = 1 ]; then left=p01_single_sphere_0.ppm what="$what over an old one"; else left=; fi
+    check "$what${1:+ ($*)}: died of SIG$sig, no temporary file left, the old image as it was" \
+        [ "$held" = 1 -a "$(cat "$TMP/how")" = "signal $sig" -a "$(ls -A "$O")" = "$left" -a \
+          "$(cat "$O/p01_single_sphere_0.ppm" 2>/dev/null)" = "$(printf '%s' "${left:+old}")" ]
+}
+for sig in INT TERM HUP; do sig_case $sig 1; done
+sig_case TERM 0
+# a signal with no image being written dies of it too (the stop of the
+# signal thread at the end does not swallow one)
+O=$(fresh sig)
+"$T/waitsig" "$RT" -q -o "$O" "$S1" >"$TMP/how"
+check "waitsig: a normal run is 'exit 0'" [ "$(cat "$TMP/how")" = "exit 0" ]
+
+# §2 collisions: two images of one call with the same path (directory by
+# device and inode, and name) - the later scene is an error naming the
+# earlier one, none of its images is written, the earlier image stays, the
+# scenes after it still render
+C=$(fresh clash)
+mkdir -p "$C/a" "$C/b" "$C/out"
+cp "$S1" "$C/a/x.txt"
+{ cat "$S2"; echo; grep '^C ' "$S2" | sed 's/^C 0 /C 5 /'; } >"$C/b/x.txt"
+"$RT" -o "$C/out" "$C/a/x.txt" "$C/b/x.txt" "$T/scenes/p02_ambient_only.txt" >"$TMP/stdout" 2>"$TMP/stderr"
+rc=$?
+check "-o out a/x.txt b/x.txt: exit 1, out/x_0.ppm is a's, b's x_5 not written, the next scene written" \
+    [ $rc -eq 1 -a "$(ls "$C/out" | tr '\n' ' ')" = "p02_ambient_only_0.ppm x_0.ppm " ] &&
+    cmp -s "$C/out/x_0.ppm" "$REF/p01_single_sphere_0.ppm"
+check "-o out a/x.txt b/x.txt: one message, on b, naming a" \
+    [ "$(cat "$TMP/stderr")" = "$C/b/x.txt: error: $C/out/x_0.ppm is the same file as an image of $C/a/x.txt; no image of this scene is written" ]
+cp "$S2" "$C/a/x.scene"
+(cd "$C/a" && "$RT" x.txt x.scene 2>"$TMP/stderr")
+rc=$?
+check "x.txt beside x.scene: exit 1, x_0.ppm is x.txt's, the message names x.txt" \
+    [ $rc -eq 1 -a "$(ls "$C/a" | tr '\n' ' ')" = "x.scene x.txt x_0.ppm " -a \
+      "$(cat "$TMP/stderr")" = "x.scene: error: x_0.ppm is the same file as an image of x.txt; no image of this scene is written" ] &&
+    cmp -s "$C/a/x_0.ppm" "$REF/p01_single_sphere_0.ppm"
+rm -f "$C/a/x_0.ppm"
+ln -s a "$C/link"
+(cd "$C" && "$RT" a/x.txt link/x.scene 2>"$TMP/stderr")
+rc=$?
+check "the same directory through a symlink (a/x.txt, link/x.scene): exit 1" \
+    [ $rc -eq 1 -a "$(grep -c 'same file as an image of a/x.txt' "$TMP/stderr")" -eq 1 ] &&
+    cmp -s "$C/a/x_0.ppm" "$REF/p01_single_sphere_0.ppm"
+rm -rf "$C/out"/*
+"$RT" -o "$C/out" "$S1" "$S1" 2>"$TMP/stderr"
+rc=$?
+check "the same scene twice: exit 1, the image written once" \
+    [ $rc -eq 1 -a "$(ls "$C/out")" = p01_single_sphere_0.ppm -a "$(wc -l <"$TMP/stderr")" -eq 1 ]
+rm -rf "$C/out"/* "$C/a/x_0.ppm"
+"$RT" "$C/a/x.txt" "$C/b/x.txt" 2>"$TMP/stderr"
+rc=$?
+check "a/x.txt b/x.txt beside themselves: no collision, all written" \
+    [ $rc -eq 0 -a ! -s "$TMP/stderr" -a -f "$C/a/x_0.ppm" -a -f "$C/b/x_0.ppm" -a -f "$C/b/x_5.ppm" ]
+rm -f "$C/a/x_0.ppm"
+"$RT" -o "$C/out" "$C/a/x.txt" "$T/invalid/radius_zero.txt" "$C/b/x.txt" 2>/dev/null
+rc=$?
+check "an image that failed is no collision: a failed scene, then a good one" [ $rc -eq 1 -a -f "$C/out/x_0.ppm" ]
+
+# §9 --camera LIST: a set of indices and ranges, the images those of the
+# full render (p16_multi_cam has cameras 12, 0, 7; s06_camera_names 7, -1, 3)
+MC=$T/scenes/p16_multi_cam.txt
+CN=$T/scenes/s06_camera_names.txt
+# cam_case LIST SCENE IMAGES...: exit 0, exactly IMAGES written, same bytes
+cam_case() {
+    list=$1 scene=$2
+    shift 2
+    O=$(fresh cam)
+    "$RT" -q -o "$O" --camera "$list" "$scene" 2>"$TMP/stderr"
+    rc=$?
+    ok=1
+    [ $rc -eq 0 -a ! -s "$TMP/stderr" -a "$(ls "$O" | tr '\n' ' ')" = "$* " ] || ok=0
+    for f in "$@"; do cmp -s "$O/$f" "$REF/$f" || ok=0; done
+    check "--camera '$list' on $(basename "$scene"): $*" [ $ok = 1 ]
+}
+cam_case 7,12 "$MC" p16_multi_cam_12.ppm p16_multi_cam_7.ppm
+cam_case 0:9 "$MC" p16_multi_cam_0.ppm p16_multi_cam_7.ppm
+cam_case 7,7,7:7,+7 "$MC" p16_multi_cam_7.ppm
+cam_case -100:100 "$MC" p16_multi_cam_0.ppm p16_multi_cam_12.ppm p16_multi_cam_7.ppm
+cam_case -1 "$CN" s06_camera_names_-1.ppm
+cam_case -2:2 "$CN" s06_camera_names_-1.ppm
+cam_case -1:3,-2147483648:-1,7:2147483647 "$CN" s06_camera_names_-1.ppm s06_camera_names_3.ppm s06_camera_names_7.ppm
+O=$(fresh cam)
+"$RT" -q -o "$O" --camera=-1 "$CN"
+check "--camera=-1: the same as --camera -1" [ "$(ls "$O")" = s06_camera_names_-1.ppm ]
+# a lone index the scene lacks, or a range selecting none: that scene's
+# error, found before the grid is built (no build= line), the others rendered
+O=$(fresh cam)
+"$RT" -q --stats -o "$O" --camera 5,7 "$MC" "$CN" 2>"$TMP/stderr"
+rc=$?
+check "--camera 5,7 on two scenes without camera 5: exit 1, nothing written" [ $rc -eq 1 -a -z "$(ls "$O")" ]
+check "--camera 5,7: 'PATH: error: no camera 5' for each, before the grid (no build= line)" \
+    [ "$(grep -v '^stats: ' "$TMP/stderr" | tr '\n' '|')" = "$MC: error: no camera 5|$CN: error: no camera 5|" -a \
+      "$(grep -c 'build=' "$TMP/stderr")" -eq 0 ]
+"$RT" -q -o "$O" --camera 12 "$MC" "$CN" 2>"$TMP/stderr"
+rc=$?
+check "--camera 12: s06 has none (its error), p16's written" \
+    [ $rc -eq 1 -a "$(ls "$O")" = p16_multi_cam_12.ppm -a "$(cat "$TMP/stderr")" = "$CN: error: no camera 12" ]
+O=$(fresh cam)
+"$RT" -q -o "$O" --camera 8:11,13:20,7 "$MC" "$CN" 2>"$TMP/stderr"
+rc=$?
+check "--camera 8:11,13:20,7: 'no camera in 8:11' and '... 13:20' for each scene, nothing written" \
+    [ $rc -eq 1 -a -z "$(ls "$O")" -a \
+      "$(cat "$TMP/stderr" | tr '\n' '|')" = "$MC: error: no camera in 8:11|$MC: error: no camera in 13:20|$CN: error: no camera in 8:11|$CN: error: no camera in 13:20|" ]
+"$RT" -q -o "$O" --camera -4 "$CN" 2>"$TMP/stderr"
+rc=$?
+check "--camera -4 takes -4 as its list: 'no camera -4'" \
+    [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "$CN: error: no camera -4" ]
+for bad in "" "3:1" "1,,2" "9999999999" "-2147483649" "1," ",1" "x" "1:" ":3" "1:2:3" "1 2" "0x1"; do
+    O=$(fresh cam)
+    "$RT" -q -o "$O" --camera "$bad" "$MC" >"$TMP/stdout" 2>"$TMP/stderr"
+    rc=$?
+    check "usage error --camera '$bad': exit 2, a message naming --camera, nothing written" \
+        [ $rc -eq 2 -a "$(grep -c -e '--camera' "$TMP/stderr")" -ge 1 -a -z "$(ls "$O")" -a ! -s "$TMP/stdout" ]
+done
+"$RT" -q --camera >/dev/null 2>&1
+check "--camera without a list: exit 2" [ $? -eq 2 ]
 
 # §2 rounding and clamping, from the rule: a scene of background only
 R=$(fresh round)
