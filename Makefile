@@ -17,7 +17,7 @@ raytracer.o: raytracer.c grid.h mem.h ppm.h scene.h trace.h vec.h
 scene.o: scene.c mem.h par.h scene.h vec.h
 grid.o: grid.c grid.h mem.h par.h scene.h vec.h
 trace.o: trace.c trace.h grid.h scene.h vec.h
-ppm.o: ppm.c ppm.h
+ppm.o: ppm.c ppm.h png.h
 png.o: png.c png.h par.h
 mem.o: mem.c mem.h
 par.o: par.c par.h
@@ -34,8 +34,8 @@ tests/waitsig: tests/waitsig.c
 
 # the program with ppm.c's test hook (RAYTRACER_TEST_HOLD), for the signal
 # cases of run.sh; never installed, never the program tested otherwise
-HOOK_OBJS = raytracer.o tests/ppm_hooks.o scene.o grid.o trace.o mem.o par.o
-tests/ppm_hooks.o: ppm.c ppm.h
+HOOK_OBJS = raytracer.o tests/ppm_hooks.o scene.o grid.o trace.o png.o mem.o par.o
+tests/ppm_hooks.o: ppm.c ppm.h png.h
 	$(CC) $(CFLAGS) -DPPM_TEST_HOOKS -c -o $@ ppm.c
 tests/raytracer_hooks: $(HOOK_OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(HOOK_OBJS) $(LDLIBS)

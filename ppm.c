@@ -1,7 +1,9 @@
-/* ppm.c - image files through a temporary file and rename, and the thread
- * that removes the temporary files when a signal ends the program (SPEC §2). */
+/* ppm.c - image files (PPM, PNG) through a temporary file and rename, and
+ * the thread that removes the temporary files when a signal ends the
+ * program (SPEC §2, §9). */
 #define _POSIX_C_SOURCE 200809L
 #include "ppm.h"
+#include "png.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -180,6 +182,19 @@ int ppm_write(const char *path, int w, int h, const unsigned char *rgb)
     int n = snprintf(head, sizeof head, "P6\n%d %d\n255\n", w, h);
     return write_file(path, (const unsigned char *)head, (size_t)n, rgb,
                       (size_t)w * (size_t)h * 3);
+}
+
+int ppm_write_png(const char *path, int w, int h, const unsigned char *rgb, int threads)
+{
+    unsigned char *png;
+    size_t len;
+    int rc, saved;
+    if (png_encode(rgb, w, h, threads, &png, &len) != 0) return -1;
+    rc = write_file(path, NULL, 0, png, len);
+    saved = errno;
+    free(png);
+    errno = saved;
+    return rc;
 }
 
 int ppm_check_dir(const char *path, struct stat *st)

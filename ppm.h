@@ -1,6 +1,6 @@
-/* ppm.h - image files, complete or not at all: binary PPM (P6) through a
- * temporary file and rename, whose temporary files a signal does not leave
- * behind (SPEC §2). */
+/* ppm.h - image files, complete or not at all: binary PPM (P6) and PNG
+ * through one temporary-file-and-rename path, whose temporary files a
+ * signal does not leave behind (SPEC §2, §9). */
 #ifndef PPM_H
 #define PPM_H
 
@@ -13,6 +13,11 @@
  * left behind (PATH untouched, the temporary removed). Any thread may call
  * it. */
 int ppm_write(const char *path, int w, int h, const unsigned char *rgb);
+
+/* The same image as a PNG file (§9, png.h's encoder on up to THREADS
+ * threads, before the temporary file is made), by the same path and with
+ * the same outcome as ppm_write. */
+int ppm_write_png(const char *path, int w, int h, const unsigned char *rgb, int threads);
 
 /* The directory part of PATH can take a new file: 0 with its status in
  * *DIR (the device and inode that name it), or -1 with errno. */

@@ -28,6 +28,14 @@
 
 enum { EXIT_OK = 0, EXIT_FAIL = 1, EXIT_USAGE = 2 };
 
+/* §9 --format: the image files of each camera, in this order */
+enum { FORMAT_PPM = 1, FORMAT_PNG = 2 };
+static const struct {
+    int         bit;
+    const char *name, *ext;
+} formats[] = {{FORMAT_PPM, "ppm", ".ppm"}, {FORMAT_PNG, "png", ".png"}};
+#define NFORMATS 2
+
 /* An item of --camera's LIST: the indices LO to HI; RANGE if written A:B. */
 typedef struct CamItem {
     int32_t lo, hi;
@@ -38,6 +46,7 @@ typedef struct Options {
     int         threads;
     const char *outdir;
     int         quiet, stats, brute;
+    int         formats;                /* FORMAT_ bits, at least one */
     CamItem    *cam_items;              /* --camera as given; NULL: every camera */
     size_t      ncam_items;
     CamItem    *cam_set;                /* the same sorted, overlaps merged */
@@ -88,13 +97,15 @@ static double now(void)
 static void usage(FILE *f)
 {
     fputs("usage: raytracer [options] SCENE...\n"
-          "Render every camera of each scene file to <scene>_<index>.ppm.\n"
+          "Render every camera of each scene file to <scene>_<index>.ppm (or .png).\n"
           "\n"
           "  -j N, --threads N      worker threads, 1 to 1024 (default: online CPUs)\n"
           "  -o DIR, --output-dir DIR\n"
           "                         write the images into DIR instead of beside the scene\n"
           "  -q, --quiet            print nothing but errors\n"
           "      --stats            timing lines on stderr\n"
+          "      --format LIST      the image files: ppm, png or ppm,png (default: ppm)\n"
+          "      --png              the same as --format png\n"
           "      --camera LIST      only the cameras of LIST: indices and ranges A:B,\n"
           "                         comma-separated (--camera 0,3,10:12; --camera=-4)\n"
           "  -h, --help             this help\n"
@@ -219,6 +230,26 @@ static int parse_cameras(const char *list, Options *opt)
     return EXIT_OK;
 }
 
+/* §9 --format LIST into *FORMATS: "ppm", "png", comma-separated. Returns
+ * 0, or the exit status after a message. */
+static int parse_formats(const char *list, int *bits)
+{
+    const char *p = list;
+    *bits = 0;
+    if (*list == '\0') return usage_error("--format: an empty list (ppm, png or ppm,png)");
+    for (;;) {
+        size_t len = strcspn(p, ","), f;
+        for (f = 0; f < NFORMATS; f++)
+            if (len == strlen(formats[f].name) && strncmp(p, formats[f].name, len) == 0) break;
+        if (len == 0) return usage_error("--format '%s': an empty item", list);
+        if (f == NFORMATS)
+            return usage_error("--format '%s': unknown format '%.*s' (ppm or png)", list, (int)len, p);
+        *bits |= formats[f].bit;
+        if (p[len] == '\0') return EXIT_OK;
+        p += len + 1;
+    }
+}
+
 /* The value of option ARGV[*I] if it is SHORT (NULL: none) or LONG: "-j 4",
  * "-j4", "--threads 4", "--threads=4". Returns 1 and *val, 0 if it is
  * another option, -1 if the value is missing. */
@@ -250,6 +281,7 @@ static int parse_options(int argc, char **argv, Options *opt)
     int i;
     long ncpu = sysconf(_SC_NPROCESSORS_ONLN);
     memset(opt, 0, sizeof *opt);
+    opt->formats = FORMAT_PPM;
     opt->threads = ncpu < 1 ? 1 : ncpu > MAX_THREADS ? MAX_THREADS : (int)ncpu;
     for (i = 1; i < argc; i++) {
         const char *a = argv[i], *val;
@@ -272,6 +304,10 @@ static int parse_options(int argc, char **argv, Options *opt)
             opt->stats = 1;
             continue;
         }
+        if (strcmp(a, "--png") == 0) {
+            opt->formats = FORMAT_PNG;
+            continue;
+        }
         if (strcmp(a, "--brute-force") == 0) {       /* testing aid: no grid */
             opt->brute = 1;
             continue;
@@ -288,6 +324,12 @@ static int parse_options(int argc, char **argv, Options *opt)
         if (r > 0) {
             if (*val == '\0') return -1 - usage_error("empty output directory");
             opt->outdir = val;
+            continue;
+        }
+        r = option_value(argc, argv, &i, NULL, "--format", &val);
+        if (r < 0) return -1 - usage_error("option '%s' needs a list of formats", a);
+        if (r > 0) {
+            if ((r = parse_formats(val, &opt->formats)) != EXIT_OK) return -1 - r;
             continue;
         }
         /* §9: always takes its argument, so "--camera -4" selects camera -4 */
@@ -384,18 +426,20 @@ static void written_free(WrittenSet *ws)
 }
 
 /* The images of one scene: the cameras selected, in file order, and the
- * path of each camera's image. */
+ * paths of each camera's images, one for each format of --format. */
 typedef struct Plan {
     uint32_t   *cam;
     uint32_t    ncam;
-    char      **out;                    /* ncam paths; NULL once in the set */
+    int         fmt[NFORMATS];          /* the indices into formats[] */
+    size_t      nfmt;
+    char      **out;                    /* ncam * nfmt paths; NULL once in the set */
     struct stat dir;                    /* their directory */
 } Plan;
 
 static void plan_free(Plan *pl)
 {
-    uint32_t k;
-    for (k = 0; k < pl->ncam && pl->out != NULL; k++) free(pl->out[k]);
+    size_t k;
+    for (k = 0; k < pl->ncam * pl->nfmt && pl->out != NULL; k++) free(pl->out[k]);
     free(pl->out);
     free(pl->cam);
     memset(pl, 0, sizeof *pl);
@@ -474,14 +518,18 @@ out:
 static int plan_images(const char *path, const Scene *sc, const Options *opt,
                        WrittenSet *ws, Plan *pl)
 {
-    uint32_t k;
+    size_t k, n, f;
     memset(pl, 0, sizeof *pl);
+    for (f = 0; f < NFORMATS; f++)
+        if (opt->formats & formats[f].bit) pl->fmt[pl->nfmt++] = (int)f;
     if (select_cameras(path, sc, opt, pl) != 0) return -1;
     if (pl->ncam == 0) return 0;
-    pl->out = calloc(pl->ncam, sizeof *pl->out);
-    if (pl->out == NULL || written_reserve(ws, pl->ncam) != 0) goto nomem;
-    for (k = 0; k < pl->ncam; k++) {
-        pl->out[k] = output_path(path, opt->outdir, sc->cam[pl->cam[k]].index, ".ppm");
+    n = (size_t)pl->ncam * pl->nfmt;
+    pl->out = calloc(n, sizeof *pl->out);
+    if (pl->out == NULL || written_reserve(ws, n) != 0) goto nomem;
+    for (k = 0; k < n; k++) {
+        int32_t index = sc->cam[pl->cam[k / pl->nfmt]].index;
+        pl->out[k] = output_path(path, opt->outdir, index, formats[pl->fmt[k % pl->nfmt]].ext);
         if (pl->out[k] == NULL) goto nomem;
     }
     /* fail before the work, not after: the directory is the same for all */
@@ -489,7 +537,7 @@ static int plan_images(const char *path, const Scene *sc, const Options *opt,
         fprintf(stderr, "%s: error: cannot write %s: %s\n", path, pl->out[0], strerror(errno));
         return -1;
     }
-    for (k = 0; k < pl->ncam; k++) {
+    for (k = 0; k < n; k++) {
         const char *name = pl->out[k] + base_offset(pl->out[k]);
         const Written *w = written_slot(ws, pl->dir.st_dev, pl->dir.st_ino, name);
         if (w->path != NULL) {
@@ -505,7 +553,7 @@ nomem:
 }
 
 /* The image at PL->out[K], written, goes into WS (room reserved). */
-static void add_written(WrittenSet *ws, Plan *pl, uint32_t k, const char *scene)
+static void add_written(WrittenSet *ws, Plan *pl, size_t k, const char *scene)
 {
     char *out = pl->out[k];
     size_t base = base_offset(out);
@@ -646,6 +694,7 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
     double t0 = now(), t1, t2;
     unsigned char *rgb = NULL;
     uint32_t k;
+    size_t f;
     int status = EXIT_OK;
     int progress = !opt->quiet && isatty(STDERR_FILENO);
     if (scene_load(&sc, path, stderr, opt->quiet, opt->threads) != 0) return EXIT_FAIL;
@@ -693,11 +742,17 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
         r0 = now();
         rays = render(pool, &sc, &g, &view, rgb, progress, path);
         r1 = now();
-        if (ppm_write(plan.out[k], sc.width, sc.height, rgb) == 0) {
-            add_written(ws, &plan, k, path);
-        } else {
-            fprintf(stderr, "%s: error: cannot write %s: %s\n", path, plan.out[k], strerror(errno));
-            status = EXIT_FAIL;
+        for (f = 0; f < plan.nfmt; f++) {
+            size_t o = k * plan.nfmt + f;
+            int rc = formats[plan.fmt[f]].bit == FORMAT_PNG
+                ? ppm_write_png(plan.out[o], sc.width, sc.height, rgb, opt->threads)
+                : ppm_write(plan.out[o], sc.width, sc.height, rgb);
+            if (rc == 0) {
+                add_written(ws, &plan, o, path);
+            } else {
+                fprintf(stderr, "%s: error: cannot write %s: %s\n", path, plan.out[o], strerror(errno));
+                status = EXIT_FAIL;
+            }
         }
         if (opt->stats)
             fprintf(stderr, "stats: %s camera %ld: %ldx%ld rays=%llu render=%.3fs %.2f Mrays/s\n",

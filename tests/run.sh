@@ -181,7 +181,7 @@ S2=$T/scenes/p25_no_final_newline.txt
 "$RT" --help >"$TMP/stdout" 2>"$TMP/stderr"
 rc=$?
 check "--help: usage on stdout, exit 0" [ $rc -eq 0 -a ! -s "$TMP/stderr" -a -s "$TMP/stdout" ]
-check "--help names every option" sh -c "for o in -j --threads -o --output-dir -q --quiet --stats --camera -h --help --version; do grep -q -e \"\$o\" '$TMP/stdout' || exit 1; done"
+check "--help names every option" sh -c "for o in -j --threads -o --output-dir -q --quiet --stats --format --png --camera -h --help --version; do grep -q -e \"\$o\" '$TMP/stdout' || exit 1; done"
 "$RT" -h >"$TMP/stdout2"
 check "-h = --help" cmp -s "$TMP/stdout" "$TMP/stdout2"
 "$RT" --version >"$TMP/stdout" 2>"$TMP/stderr"
@@ -304,13 +304,13 @@ done
 # to a marker then, so each signal is sent inside that window; waitsig
 # tells death by the signal from an exit status.
 HOOKS=$T/raytracer_hooks
-# sig_case SIG OLD ARGS...: SIG inside the window; OLD 1: an image there before
+# sig_case SIG OLD IMAGE ARGS...: SIG inside the window; OLD 1: IMAGE there before
 sig_case() {
-    sig=$1 old=$2
-    shift 2
+    sig=$1 old=$2 img=$3
+    shift 3
     O=$(fresh sig)
     rm -f "$TMP/marker"
-    [ "$old" = 1 ] && printf 'old' >"$O/p01_single_sphere_0.ppm"
+    [ "$old" = 1 ] && printf 'old' >"$O/$img"
     RAYTRACER_TEST_HOLD=$TMP/marker "$T/waitsig" "$HOOKS" -q -o "$O" "$@" "$S1" \
         >"$TMP/how" 2>"$TMP/stderr" &
     w=$!
@@ -319,14 +319,15 @@ sig_case() {
     held=$(ls -A "$O" | grep -c '^\.rt-[0-9]*-0\.tmp$')
     [ -s "$TMP/marker" ] && kill -"$sig" "$(cat "$TMP/marker")"
     wait $w
-    what="SIG$sig while the image is written"
-    if [ "$old" = 1 ]; then left=p01_single_sphere_0.ppm what="$what over an old one"; else left=; fi
+    what="SIG$sig while $img is written"
+    if [ "$old" = 1 ]; then left=$img what="$what over an old one"; else left=; fi
     check "$what${1:+ ($*)}: died of SIG$sig, no temporary file left, the old image as it was" \
         [ "$held" = 1 -a "$(cat "$TMP/how")" = "signal $sig" -a "$(ls -A "$O")" = "$left" -a \
-          "$(cat "$O/p01_single_sphere_0.ppm" 2>/dev/null)" = "$(printf '%s' "${left:+old}")" ]
+          "$(cat "$O/$img" 2>/dev/null)" = "$(printf '%s' "${left:+old}")" ]
 }
-for sig in INT TERM HUP; do sig_case $sig 1; done
-sig_case TERM 0
+for sig in INT TERM HUP; do sig_case $sig 1 p01_single_sphere_0.ppm; done
+sig_case TERM 0 p01_single_sphere_0.ppm
+sig_case INT 1 p01_single_sphere_0.png --png
 # a signal with no image being written dies of it too (the stop of the
 # signal thread at the end does not swallow one)
 O=$(fresh sig)
@@ -426,15 +427,102 @@ check "--camera 8:11,13:20,7: 'no camera in 8:11' and '... 13:20' for each scene
 rc=$?
 check "--camera -4 takes -4 as its list: 'no camera -4'" \
     [ $rc -eq 1 -a "$(cat "$TMP/stderr")" = "$CN: error: no camera -4" ]
-for bad in "" "3:1" "1,,2" "9999999999" "-2147483649" "1," ",1" "x" "1:" ":3" "1:2:3" "1 2" "0x1"; do
-    O=$(fresh cam)
-    "$RT" -q -o "$O" --camera "$bad" "$MC" >"$TMP/stdout" 2>"$TMP/stderr"
-    rc=$?
-    check "usage error --camera '$bad': exit 2, a message naming --camera, nothing written" \
-        [ $rc -eq 2 -a "$(grep -c -e '--camera' "$TMP/stderr")" -ge 1 -a -z "$(ls "$O")" -a ! -s "$TMP/stdout" ]
-done
-"$RT" -q --camera >/dev/null 2>&1
-check "--camera without a list: exit 2" [ $? -eq 2 ]
+# bad_lists OPTION LIST...: each a usage error naming OPTION, nothing written
+bad_lists() {
+    opt=$1
+    shift
+    for bad in "$@"; do
+        O=$(fresh badlist)
+        "$RT" -q -o "$O" "$opt" "$bad" "$MC" >"$TMP/stdout" 2>"$TMP/stderr"
+        rc=$?
+        check "usage error $opt '$bad': exit 2, a message naming $opt, nothing written" \
+            [ $rc -eq 2 -a "$(grep -c -e "$opt" "$TMP/stderr")" -ge 1 -a -z "$(ls "$O")" -a ! -s "$TMP/stdout" ]
+    done
+    "$RT" -q "$opt" >/dev/null 2>&1
+    check "$opt without a list: exit 2" [ $? -eq 2 ]
+}
+bad_lists --camera "" "3:1" "1,,2" "9999999999" "-2147483649" "1," ",1" "x" "1:" ":3" "1:2:3" "1 2" "0x1"
+
+# §9 --format LIST, --png: PNG beside or instead of the PPM, through the
+# same temporary-and-rename path; netpbm's pngtopnm (a decoder written
+# elsewhere) gives back exactly the PPM's bytes
+if command -v pngtopnm >/dev/null 2>&1; then
+    P=$(fresh fmt)
+    ok=1 n=0
+    for s in $SCENES; do "$RT" -q -o "$P" --format ppm,png "$s" || ok=0; done
+    for f in "$REF"/*.ppm; do
+        b=$(basename "$f" .ppm)
+        n=$((n + 1))
+        cmp -s "$f" "$P/$b.ppm" || { ok=0; fail "--format ppm,png: $b.ppm differs from the PPM alone"; }
+        pngtopnm "$P/$b.png" 2>/dev/null | cmp -s - "$f" ||
+            { ok=0; fail "--format ppm,png: pngtopnm $b.png differs from the PPM"; }
+    done
+    check "--format ppm,png on every scene: $n PPMs as without it, $n PNGs that pngtopnm reads back to them" \
+        [ $ok = 1 -a "$(ls "$P" | wc -l)" -eq $((2 * n)) ]
+else
+    echo "skip --format ppm,png against pngtopnm: pngtopnm is not installed (netpbm)"
+fi
+O=$(fresh fmt)
+"$RT" -q -o "$O" --png "$MC"
+check "--png: only the PNGs, one per camera" \
+    [ "$(ls "$O" | tr '\n' ' ')" = "p16_multi_cam_0.png p16_multi_cam_12.png p16_multi_cam_7.png " ]
+O2=$(fresh fmt2)
+"$RT" -q -o "$O2" --format=png "$MC"
+check "--png = --format=png: the same bytes" sh -c "for f in '$O'/*; do cmp -s \"\$f\" '$O2'/\$(basename \"\$f\") || exit 1; done"
+O=$(fresh fmt)
+"$RT" -q -o "$O" --format png,ppm,png --camera 7 "$MC"
+check "--format png,ppm,png: one PPM and one PNG" [ "$(ls "$O" | tr '\n' ' ')" = "p16_multi_cam_7.png p16_multi_cam_7.ppm " ]
+O=$(fresh fmt)
+"$RT" -q -o "$O" --png --format ppm --camera 7 "$MC"
+check "--png then --format ppm: the last counts" [ "$(ls "$O")" = p16_multi_cam_7.ppm ]
+bad_lists --format gif "" "ppm," ",png" "ppm,,png" PPM "ppm png" "ppm,gif"
+# write faults: no file left for the PNG as for the PPM; the p01 PNG is
+# about 6 KB, its PPM 49 KB, so 20 blocks of 512 bytes fit the PNG only
+O=$(fresh fmt)
+(ulimit -f 20 && "$RT" -o "$O" --format ppm,png "$S1" 2>"$TMP/stderr")
+rc=$?
+check "ulimit -f between the two sizes: exit 1, the PPM's error, the PNG written, nothing else" \
+    [ $rc -eq 1 -a "$(ls -A "$O")" = p01_single_sphere_0.png -a "$(wc -l <"$TMP/stderr")" -eq 1 -a \
+      "$(grep -c 'p01_single_sphere_0.ppm: File too large' "$TMP/stderr")" -eq 1 ]
+O=$(fresh fmt)
+(ulimit -f 4 && "$RT" -o "$O" --png "$S1" 2>"$TMP/stderr")
+rc=$?
+check "--png under ulimit -f 4: exit 1, an error naming the PNG, no file left" \
+    [ $rc -eq 1 -a -z "$(ls -A "$O")" -a "$(grep -c 'p01_single_sphere_0.png: File too large' "$TMP/stderr")" -eq 1 ]
+O=$(fresh fmt)
+chmod 555 "$O"
+if [ "$(id -u)" = 0 ]; then ro=/proc; else ro=$O; fi
+"$RT" -o "$ro" --png "$S1" 2>"$TMP/stderr"
+rc=$?
+check "--png into a directory not writable ($ro): exit 1, the path named, nothing written" \
+    [ $rc -eq 1 -a "$(grep -c "$ro/p01_single_sphere_0.png" "$TMP/stderr")" -eq 1 -a -z "$(ls -A "$O")" ]
+chmod 755 "$O"
+# the collision rule and temporary names cover the PNG too
+C=$(fresh clash)
+mkdir -p "$C/a" "$C/b" "$C/out"
+cp "$S1" "$C/a/x.txt"
+cp "$S2" "$C/b/x.txt"
+"$RT" -o "$C/out" --format ppm,png "$C/a/x.txt" "$C/b/x.txt" 2>"$TMP/stderr"
+rc=$?
+check "--format ppm,png -o out a/x.txt b/x.txt: exit 1, a's two images, b named" \
+    [ $rc -eq 1 -a "$(ls "$C/out" | tr '\n' ' ')" = "x_0.png x_0.ppm " -a \
+      "$(grep -c "^$C/b/x.txt: error: .* an image of $C/a/x.txt" "$TMP/stderr")" -eq 1 ] &&
+    cmp -s "$C/out/x_0.ppm" "$REF/p01_single_sphere_0.ppm"
+C=$(fresh clash)
+cp "$S1" "$C/x.txt"
+cp "$S2" "$C/x.scene"
+(ulimit -f 20 && cd "$C" && "$RT" --format ppm,png x.txt x.scene 2>"$TMP/stderr")
+rc=$?
+check "x.txt's PPM failed, its PNG written: x.scene collides on x_0.png" \
+    [ $rc -eq 1 -a "$(ls "$C" | tr '\n' ' ')" = "x.scene x.txt x_0.png " -a \
+      "$(grep -c "^x.scene: error: x_0.png is the same file as an image of x.txt" "$TMP/stderr")" -eq 1 ]
+O=$(fresh namemax)
+stem=$(awk 'BEGIN { for (n = 249; n > 0; n--) printf "n"; }')
+cp "$S1" "$O/$stem.txt"
+"$RT" --format ppm,png "$O/$stem.txt" 2>"$TMP/stderr"
+rc=$?
+check "--format ppm,png with 255-byte image names: both written" \
+    [ $rc -eq 0 -a -f "$O/${stem}_0.ppm" -a -f "$O/${stem}_0.png" -a "$(ls -A "$O" | wc -l)" -eq 3 ]
 
 # §2 rounding and clamping, from the rule: a scene of background only
 R=$(fresh round)
