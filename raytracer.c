@@ -172,6 +172,7 @@ static int parse_cameras(const char *list, Options *opt)
     size_t n = 1, k, m;
     const char *p = list, *item;
     CamItem *it, *set;
+    if (*list == '\0') return usage_error("--camera: an empty list");
     for (item = list; *item != '\0'; item++) n += *item == ',';
     it = malloc(n * sizeof *it);
     set = malloc(n * sizeof *set);
@@ -184,11 +185,6 @@ static int parse_cameras(const char *list, Options *opt)
     for (k = 0; k < n; k++) {
         int r;
         item = p;
-        if (*list == '\0') {
-            free(it);
-            free(set);
-            return usage_error("--camera: an empty list");
-        }
         r = parse_index(&p, &it[k].lo);
         it[k].hi = it[k].lo;
         it[k].range = r == 0 && *p == ':';
