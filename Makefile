@@ -8,7 +8,7 @@ SCENE_OBJS = scene.o scene_lex.o scene_read.o
 OBJS     = raytracer.o $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
 LIBOBJS  = $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
 TESTS    = tests/test_scene tests/test_trace tests/test_mem tests/test_png
-TOOLS    = tests/raytracer_hooks
+TOOLS    = tests/waitsig tests/raytracer_hooks
 
 all: raytracer ppmdiff
 
@@ -26,7 +26,7 @@ grid_order.o: grid_order.c grid_impl.h kernel.h $(GRID_H) mem.h par.h
 grid_walk.o: grid_walk.c grid_walk.h grid_impl.h kernel.h $(GRID_H)
 grid_bundle.o: grid_bundle.c grid_walk.h grid_impl.h kernel.h $(GRID_H)
 trace.o: trace.c trace.h grid.h scene.h vec.h
-ppm.o: ppm.c ppm.h
+ppm.o: ppm.c ppm.h png.h
 png.o: png.c png.h par.h
 mem.o: mem.c mem.h
 par.o: par.c par.h
@@ -36,16 +36,23 @@ diag.o: diag.c diag.h
 tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h grid_impl.h kernel.h png.h
 	$(CC) $(CFLAGS) -Wshadow -I. $(LDFLAGS) -o $@ $< $(LIBOBJS) $(LDLIBS)
 
-# the program with the reader's test hooks (scene_read.c, SCENE_TEST_HOOKS),
-# for the cases of tests/run.sh that change a scene file while it is read
+# the program with the test hooks, for the cases of tests/run.sh that act
+# inside a window: the reader's (scene_read.c, SCENE_TEST_HOOKS: change a
+# scene file while it is read) and ppm.c's (PPM_TEST_HOOKS: a signal while
+# a temporary file is open); never installed, never the program tested otherwise
 tests/scene_read_hooks.o: scene_read.c mem.h par.h scene.h scene_impl.h
 	$(CC) $(CFLAGS) -DSCENE_TEST_HOOKS -c -o $@ scene_read.c
-HOOK_OBJS = $(filter-out scene_read.o,$(OBJS)) tests/scene_read_hooks.o
+tests/ppm_hooks.o: ppm.c ppm.h png.h
+	$(CC) $(CFLAGS) -DPPM_TEST_HOOKS -c -o $@ ppm.c
+HOOK_OBJS = $(filter-out scene_read.o ppm.o,$(OBJS)) tests/scene_read_hooks.o tests/ppm_hooks.o
 tests/raytracer_hooks: $(HOOK_OBJS)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(HOOK_OBJS) $(LDLIBS)
 
 ppmdiff: ppmdiff.c
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ ppmdiff.c -lm
+
+tests/waitsig: tests/waitsig.c
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/waitsig.c
 
 test: raytracer ppmdiff $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer
@@ -90,7 +97,7 @@ include bench/Makefile.inc
 include tests/fuzz/Makefile.inc
 
 clean:
-	rm -f raytracer ppmdiff $(OBJS) $(TESTS) $(TOOLS) tests/scene_read_hooks.o bench/gen bench/rss tests/fuzz/fuzz_scene
+	rm -f raytracer ppmdiff $(OBJS) $(TESTS) $(TOOLS) tests/scene_read_hooks.o tests/ppm_hooks.o bench/gen bench/rss tests/fuzz/fuzz_scene
 	rm -rf build
 
 .PHONY: all test clean sanitize tsan portable valgrind FORCE
