@@ -6,7 +6,7 @@ LDLIBS   = -lm -lpthread
 OBJS     = raytracer.o scene.o grid.o trace.o ppm.o mem.o par.o
 LIBOBJS  = scene.o grid.o trace.o ppm.o mem.o par.o
 TESTS    = tests/test_scene tests/test_trace tests/test_mem
-TOOLS    = tests/ppmdiff
+TOOLS    = tests/ppmdiff tests/downsample
 
 all: raytracer
 
@@ -27,6 +27,9 @@ tests/test_%: tests/test_%.c $(LIBOBJS) tests/check.h tests/same_scene.h
 
 tests/ppmdiff: tests/ppmdiff.c
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/ppmdiff.c $(LDLIBS)
+
+tests/downsample: tests/downsample.c
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/downsample.c $(LDLIBS)
 
 test: raytracer $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer

@@ -30,6 +30,7 @@ typedef struct Options {
     int         threads;
     const char *outdir;
     int         quiet, stats, brute;
+    int         spp;                    /* §9 samples per pixel */
 } Options;
 
 /* The worker threads, started once and given one camera after another. */
@@ -67,6 +68,8 @@ static void usage(FILE *f)
           "                         write the images into DIR instead of beside the scene\n"
           "  -q, --quiet            print nothing but errors\n"
           "      --stats            timing lines on stderr\n"
+          "      --spp N            N samples per pixel on a sqrt(N) x sqrt(N) grid, N a\n"
+          "                         perfect square 1 to 256 (default 1)\n"
           "  -h, --help             this help\n"
           "      --version          the version\n"
           "  --                     end of options\n"
@@ -83,32 +86,33 @@ static int usage_error(const char *fmt, const char *arg)
     return EXIT_USAGE;
 }
 
-static int parse_threads(const char *s, int *out)
+/* a count from 1 to MAX, decimal digits only (no sign, no blank) */
+static int parse_count(const char *s, long max, int *out)
 {
     char *end;
     long v;
     if (*s < '0' || *s > '9') return -1;
     errno = 0;
     v = strtol(s, &end, 10);
-    if (errno != 0 || *end != '\0' || v < 1 || v > MAX_THREADS) return -1;
+    if (errno != 0 || *end != '\0' || v < 1 || v > max) return -1;
     *out = (int)v;
     return 0;
 }
 
-/* The value of option ARGV[*I] if it is SHORT or LONG: "-j 4", "-j4",
- * "--threads 4", "--threads=4". Returns 1 and *val, 0 if it is another
- * option, -1 if the value is missing. */
+/* The value of option ARGV[*I] if it is SHORT (NULL: none) or LONG: "-j 4",
+ * "-j4", "--threads 4", "--threads=4". Returns 1 and *val, 0 if it is
+ * another option, -1 if the value is missing. */
 static int option_value(int argc, char **argv, int *i, const char *shrt, const char *lng,
                         const char **val)
 {
     const char *a = argv[*i];
     size_t n = strlen(lng);
-    if (strcmp(a, shrt) == 0 || strcmp(a, lng) == 0) {
+    if ((shrt != NULL && strcmp(a, shrt) == 0) || strcmp(a, lng) == 0) {
         if (*i + 1 >= argc) return -1;
         *val = argv[++*i];
         return 1;
     }
-    if (strncmp(a, shrt, 2) == 0 && a[2] != '\0') {
+    if (shrt != NULL && strncmp(a, shrt, 2) == 0 && a[2] != '\0') {
         *val = a + 2;
         return 1;
     }
@@ -127,6 +131,7 @@ static int parse_options(int argc, char **argv, Options *opt)
     long ncpu = sysconf(_SC_NPROCESSORS_ONLN);
     memset(opt, 0, sizeof *opt);
     opt->threads = ncpu < 1 ? 1 : ncpu > MAX_THREADS ? MAX_THREADS : (int)ncpu;
+    opt->spp = 1;
     for (i = 1; i < argc; i++) {
         const char *a = argv[i], *val;
         int r;
@@ -155,7 +160,7 @@ static int parse_options(int argc, char **argv, Options *opt)
         r = option_value(argc, argv, &i, "-j", "--threads", &val);
         if (r < 0) return -1 - usage_error("option '%s' needs a thread count", a);
         if (r > 0) {
-            if (parse_threads(val, &opt->threads) != 0)
+            if (parse_count(val, MAX_THREADS, &opt->threads) != 0)
                 return -1 - usage_error("bad thread count '%s' (1 to 1024)", val);
             continue;
         }
@@ -164,6 +169,13 @@ static int parse_options(int argc, char **argv, Options *opt)
         if (r > 0) {
             if (*val == '\0') return -1 - usage_error("empty output directory%s", "");
             opt->outdir = val;
+            continue;
+        }
+        r = option_value(argc, argv, &i, NULL, "--spp", &val);
+        if (r < 0) return -1 - usage_error("option '%s' needs a sample count", a);
+        if (r > 0) {
+            if (parse_count(val, TRACE_MAX_SPP, &opt->spp) != 0 || trace_spp_side(opt->spp) == 0)
+                return -1 - usage_error("bad --spp sample count '%s' (a perfect square, 1 to 256)", val);
             continue;
         }
         return -1 - usage_error("unknown option '%s'", a);
@@ -370,7 +382,7 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
             free(out);
             break;
         }
-        view_init(&view, &sc, &sc.cam[c]);
+        view_init(&view, &sc, &sc.cam[c], opt->spp);
         r0 = now();
         rays = render(pool, &sc, &g, &view, rgb, progress, path);
         r1 = now();

@@ -45,12 +45,13 @@ typedef struct Surface {
     uint32_t mat;
 } Surface;
 
-void view_init(View *view, const Scene *sc, const Camera *cam)
+void view_init(View *view, const Scene *sc, const Camera *cam, int spp)
 {
     Vec3 w;
     view->cam = cam;
     view->width = sc->width;
     view->height = sc->height;
+    view->side = trace_spp_side(spp);
     view->e = v3_load(cam->pos);
     view->g = v3_norm(v3_load(cam->gaze));
     w = v3_scale(view->g, -1);
@@ -58,11 +59,13 @@ void view_init(View *view, const Scene *sc, const Camera *cam)
     view->v = v3_cross(w, view->u);
 }
 
-Vec3 view_ray(const View *view, int i, int j)
+Vec3 view_ray(const View *view, int i, int j, int a, int b)
 {
     const Camera *c = view->cam;
-    double su = c->left + (c->right - c->left) * (i + 0.5) / view->width;
-    double sv = c->top - (c->top - c->bottom) * (j + 0.5) / view->height;
+    /* §9: i + 0.5 becomes i + (a + 0.5) / k, which is i + 0.5 at k = 1 */
+    double x = i + (a + 0.5) / view->side, y = j + (b + 0.5) / view->side;
+    double su = c->left + (c->right - c->left) * x / view->width;
+    double sv = c->top - (c->top - c->bottom) * y / view->height;
     Vec3 d = v3_add(v3_add(v3_scale(view->u, su), v3_scale(view->v, sv)),
                     v3_scale(view->g, c->distance));
     return v3_norm(d);
@@ -320,16 +323,38 @@ static void tracer_init(Tracer *tr, const Scene *sc, const Grid *g)
     memset(tr->hint, 0xff, n * sizeof tr->hint[0]);     /* no blocker yet */
 }
 
+/* §9: the mean of a pixel's samples, SUM being their sum */
+static Vec3 sample_mean(const View *view, Vec3 sum)
+{
+    double n = (double)view->side * view->side;
+    return v3(sum.x / n, sum.y / n, sum.z / n);
+}
+
+/* the radiance of sample (a, b) of pixel (i, j), by single rays */
+static Vec3 trace_sample(Tracer *tr, const View *view, int i, int j, int a, int b)
+{
+    Ray ray;
+    Surface s;
+    ray_init(&ray, view->e, view_ray(view, i, j, a, b));
+    if (primary_hit(tr, view, &ray, 0, &s)) return shade(tr, &ray, &s, 0, 0, NULL, NULL);
+    return v3_load(tr->sc->background);
+}
+
 Vec3 trace_pixel(const Scene *sc, const Grid *g, const View *view, int i, int j,
                  uint64_t *rays)
 {
     Tracer tr;
-    Ray ray;
-    Surface s;
-    Vec3 L = v3_load(sc->background);
+    Vec3 L;
+    int a, b;
     tracer_init(&tr, sc, g);
-    ray_init(&ray, view->e, view_ray(view, i, j));
-    if (primary_hit(&tr, view, &ray, 0, &s)) L = shade(&tr, &ray, &s, 0, 0, NULL, NULL);
+    if (view->side == 1) {
+        L = trace_sample(&tr, view, i, j, 0, 0);
+    } else {
+        L = v3(0, 0, 0);
+        for (b = 0; b < view->side; b++)
+            for (a = 0; a < view->side; a++) L = v3_add(L, trace_sample(&tr, view, i, j, a, b));
+        L = sample_mean(view, L);
+    }
     *rays += tr.rays;
     return L;
 }
@@ -402,13 +427,17 @@ static void tile_shadows(Tracer *tr, Pixel *px, int n, uint32_t j, int at)
     }
 }
 
-/* Pixels [x0, x0 + w) of rows [y0, y0 + h): primary hits first, and the
- * hits of their reflections, then the shadow rays of both kinds to the
- * first lights by bundles, then the shading, which reads those and casts
- * everything else as single rays. */
-static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int h,
-                       unsigned char *rgb, size_t stride)
+/* The samples [sx, sx + w) of sample rows [sy, sy + h) of the block of
+ * pixels whose top left pixel is (X0, Y0), counting samples from that
+ * pixel's first, into OUT (row after row, STRIDE apart): primary hits
+ * first, and the hits of their reflections, then the shadow rays of both
+ * kinds to the first lights by bundles, then the shading, which reads those
+ * and casts everything else as single rays. At one sample a pixel, the
+ * samples are the pixels. */
+static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int sx, int sy, int w, int h,
+                       Vec3 *out, size_t stride)
 {
+    const int side = view->side;
     const Scene *sc = tr->sc;
     Pixel px[TRACE_TILE_W * TRACE_TILE_H];
     uint32_t nb = sc->nlight < TRACE_BUNDLED ? sc->nlight : TRACE_BUNDLED, j;
@@ -417,7 +446,10 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
     int n = w * h, k, nrefl = 0;
     if (n <= 0) return;
     /* the primary rays pass the empty cells before the scene together */
-    for (k = 0; k < n; k++) ray_init(&eye[k], view->e, view_ray(view, x0 + k % w, y0 + k / w));
+    for (k = 0; k < n; k++) {
+        int cx = sx + k % w, cy = sy + k / w;
+        ray_init(&eye[k], view->e, view_ray(view, x0 + cx / side, y0 + cy / side, cx % side, cy % side));
+    }
     grid_empty_start(tr->g, eye, n, tstart);
     for (k = 0; k < n; k++) {
         Point *p = &px[k].at[0];
@@ -440,14 +472,41 @@ static void trace_tile(Tracer *tr, const View *view, int x0, int y0, int w, int 
         if (nrefl > 0) tile_shadows(tr, px, n, j, 1);
     }
     for (k = 0; k < n; k++) {
-        unsigned char *o = rgb + (size_t)(k / w) * stride + (size_t)(x0 + k % w) * 3;
         const Point *p = &px[k].at[0];
         Vec3 L = v3_load(sc->background);
         if (p->hit) L = shade(tr, &p->ray, &p->s, 0, 0, &p->first, px[k].reflects ? &px[k].at[1] : NULL);
-        o[0] = trace_to_byte(L.x);
-        o[1] = trace_to_byte(L.y);
-        o[2] = trace_to_byte(L.z);
+        out[(size_t)(k / w) * stride + (size_t)(k % w)] = L;
     }
+}
+
+/* The radiance of pixels [x0, x0 + w) of rows [y0, y0 + h), at most a
+ * tile's, into L (row after row). Their samples go through tiles of
+ * TRACE_TILE_W x TRACE_TILE_H samples, a band of sample rows at a time,
+ * and each band is added to the pixels' sums sample row by sample row,
+ * left to right: the order trace_pixel sums in, whatever the tiles. */
+static void trace_block(Tracer *tr, const View *view, int x0, int y0, int w, int h, Vec3 *L)
+{
+    const int side = view->side, sw = w * side, sh = h * side;
+    Vec3 band[TRACE_TILE_H * TRACE_TILE_W * TRACE_MAX_SIDE];
+    int sx, sy, r, c, k;
+    if (side == 1) {
+        trace_tile(tr, view, x0, y0, 0, 0, w, h, L, (size_t)w);
+        return;
+    }
+    for (k = 0; k < w * h; k++) L[k] = v3(0, 0, 0);
+    for (sy = 0; sy < sh; sy += TRACE_TILE_H) {
+        const int bh = sh - sy < TRACE_TILE_H ? sh - sy : TRACE_TILE_H;
+        for (sx = 0; sx < sw; sx += TRACE_TILE_W) {
+            const int tw = sw - sx < TRACE_TILE_W ? sw - sx : TRACE_TILE_W;
+            trace_tile(tr, view, x0, y0, sx, sy, tw, bh, band + sx, (size_t)sw);
+        }
+        for (r = 0; r < bh; r++)
+            for (c = 0; c < sw; c++) {
+                Vec3 *sum = &L[(sy + r) / side * w + c / side];
+                *sum = v3_add(*sum, band[r * sw + c]);
+            }
+    }
+    for (k = 0; k < w * h; k++) L[k] = sample_mean(view, L[k]);
 }
 
 void trace_rows(const Scene *sc, const Grid *g, const View *view, int y0, int y1,
@@ -461,7 +520,15 @@ void trace_rows(const Scene *sc, const Grid *g, const View *view, int y0, int y1
         const int h = y1 - y < TRACE_TILE_H ? y1 - y : TRACE_TILE_H;
         for (x = 0; x < view->width; x += TRACE_TILE_W) {
             const int w = view->width - x < TRACE_TILE_W ? view->width - x : TRACE_TILE_W;
-            trace_tile(&tr, view, x, y, w, h, rgb + (size_t)(y - y0) * stride, stride);
+            Vec3 L[TRACE_TILE_W * TRACE_TILE_H];
+            int k;
+            trace_block(&tr, view, x, y, w, h, L);
+            for (k = 0; k < w * h; k++) {
+                unsigned char *o = rgb + (size_t)(y - y0 + k / w) * stride + (size_t)(x + k % w) * 3;
+                o[0] = trace_to_byte(L[k].x);
+                o[1] = trace_to_byte(L[k].y);
+                o[2] = trace_to_byte(L[k].z);
+            }
         }
     }
     *rays += tr.rays;

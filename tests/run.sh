@@ -150,7 +150,7 @@ S2=$T/scenes/p25_no_final_newline.txt
 "$RT" --help >"$TMP/stdout" 2>"$TMP/stderr"
 rc=$?
 check "--help: usage on stdout, exit 0" [ $rc -eq 0 -a ! -s "$TMP/stderr" -a -s "$TMP/stdout" ]
-check "--help names every option" sh -c "for o in -j --threads -o --output-dir -q --quiet --stats -h --help --version; do grep -q -e \"\$o\" '$TMP/stdout' || exit 1; done"
+check "--help names every option" sh -c "for o in -j --threads -o --output-dir -q --quiet --stats --spp -h --help --version; do grep -q -e \"\$o\" '$TMP/stdout' || exit 1; done"
 "$RT" -h >"$TMP/stdout2"
 check "-h = --help" cmp -s "$TMP/stdout" "$TMP/stdout2"
 "$RT" --version >"$TMP/stdout" 2>"$TMP/stderr"
@@ -324,6 +324,95 @@ check "rays= nesting cap: 16 * 20001 (s07)" \
     [ "$("$RT" -q --stats -o "$R" "$T/scenes/s07_nesting_cap.txt" 2>&1 | sed -n 's/.* rays=\([0-9]*\) .*/\1/p')" = 320016 ]
 check "primitives= counts kept S and T (zero-area dropped)" \
     [ "$("$RT" -q --stats -o "$R" "$T/invalid/warn_zero_area.txt" 2>&1 | sed -n 's/.*primitives=\([0-9]*\).*/\1/p')" = 2 ]
+
+# ---------------------------------------------------- supersampling (§9)
+# --spp N: the mean of each pixel's N samples, from the rule. A scene whose
+# image is 3 (or 2) times as wide and high has a pixel at each sample of a
+# 9 (4) sample pixel (at 2, bit for bit the same rays), so its image,
+# averaged in 3x3 (2x2) blocks (tests/downsample), is the --spp 9 (4)
+# image, but for rounding: its pixels are rounded bytes, each half a level
+# off at most, so the two differ by a level at most. That holds only where
+# no sample is clamped, so the scenes are dimmed (radiance is linear in the
+# lights, the ambient light and the background, §7) and downsample refuses
+# an image with a 255. The scenes have edges of every kind: silhouettes,
+# shadows, reflections, refractions, mirrored and non-square images.
+DOWN=$T/downsample
+SPP=$(fresh spp)
+# scale_scene K F: the plain-syntax scene on stdin with its image K times as
+# wide and high and its lights, ambient light and background F times as bright
+scale_scene() {
+    awk -v k="$1" -v f="$2" '
+    function dim(i,   s) { s = $i; gsub(/[()]/, "", s); s *= f
+        if ($i ~ /^\(/) s = "(" s
+        if ($i ~ /\)$/) s = s ")"
+        $i = s }
+    $1 == "G" { $2 *= k; $3 *= k; for (i = 5; i <= 10; i++) dim(i) }
+    $1 == "L" { for (i = 5; i <= 7; i++) dim(i) }
+    { print }'
+}
+for st in p03_coloured_lights p06_closed_mesh p09_glass_sphere p13_coloured_attenuation \
+          p16_multi_cam p17_off_axis p21_nonsquare s02_mirrored_plane s08_two_faced_glass; do
+    scale_scene 1 0.25 <"$T/scenes/$st.txt" >"$SPP/$st.txt"
+    scale_scene 2 0.25 <"$T/scenes/$st.txt" >"$SPP/${st}_x2.txt"
+    scale_scene 3 0.25 <"$T/scenes/$st.txt" >"$SPP/${st}_x3.txt"
+    mkdir -p "$SPP/n4" "$SPP/n9"
+    "$RT" -q --stats -o "$SPP" "$SPP/${st}_x2.txt" 2>"$TMP/stats_x2" &&
+        "$RT" -q -o "$SPP" "$SPP/${st}_x3.txt" &&
+        "$RT" -q --stats --spp 4 -o "$SPP/n4" "$SPP/$st.txt" 2>"$TMP/stats_n4" &&
+        "$RT" -q --spp 9 -o "$SPP/n9" "$SPP/$st.txt" || fail "spp renders of $st"
+    for f in "$SPP"/n9/"$st"_*.ppm; do
+        cam=${f##*_}
+        for k in 2 3; do
+            n=$((k * k))
+            if "$DOWN" $k "$SPP/${st}_x${k}_$cam" "$SPP/down.ppm" 2>"$TMP/stderr"; then
+                if [ $k = 2 ]; then r=$("$DIFF" -t 1 -f 0 "$SPP/n4/${st}_$cam" "$SPP/down.ppm")
+                else r=$("$DIFF" "$SPP/n9/${st}_$cam" "$SPP/down.ppm"); fi
+                check "--spp $n = the ${k}x-size image in ${k}x$k means: ${st}_$cam ($r)" [ $? -eq 0 ]
+            else
+                fail "--spp $n: ${st}_$cam" "$(cat "$TMP/stderr")"
+            fi
+        done
+    done
+    # the same rays as the 2x-size image, so the same count, camera by camera
+    r4=$(sed -n 's/.*camera \(.*\): .* rays=\([0-9]*\) .*/\1 \2/p' "$TMP/stats_n4" | tr '\n' ' ')
+    r2=$(sed -n 's/.*camera \(.*\): .* rays=\([0-9]*\) .*/\1 \2/p' "$TMP/stats_x2" | tr '\n' ' ')
+    check "--spp 4 rays= that of the 2x-size image: $st ($r4)" [ -n "$r4" -a "$r4" = "$r2" ]
+done
+# §9: the bytes do not depend on -j; --spp 1 is the default
+for s in $SCENES; do
+    stem=$(basename "$s" .txt)
+    D1=$(fresh spp-j1)
+    D7=$(fresh spp-j7)
+    "$RT" -q -j1 --spp 4 -o "$D1" "$s" && "$RT" -q -j7 --spp=4 -o "$D7" "$s"
+    ok=$?
+    for f in "$D1"/*.ppm; do cmp -s "$f" "$D7/$(basename "$f")" || ok=1; done
+    check "--spp 4 -j1 -j7 same bytes: $stem" [ $ok = 0 -a "$(ls "$D1" | wc -l)" -eq "$(ls "$REF"/"$stem"_*.ppm | wc -l)" ]
+    D1=$(fresh spp-1)
+    "$RT" -q --spp 1 -o "$D1" "$s"
+    ok=$?
+    for f in "$REF"/"$stem"_*.ppm; do cmp -s "$f" "$D1/$(basename "$f")" || ok=1; done
+    check "--spp 1 = the default, same bytes: $stem" [ $ok = 0 ]
+done
+for st in p09_glass_sphere p13_coloured_attenuation p16_multi_cam s10_shadow_bundles; do
+    D1=$(fresh spp-j1)
+    D7=$(fresh spp-j7)
+    "$RT" -q -j1 --spp 16 -o "$D1" "$T/scenes/$st.txt" && "$RT" -q -j7 --spp 16 -o "$D7" "$T/scenes/$st.txt"
+    ok=$?
+    for f in "$D1"/*.ppm; do cmp -s "$f" "$D7/$(basename "$f")" || ok=1; done
+    check "--spp 16 -j1 -j7 same bytes: $st" [ $ok = 0 -a -n "$(ls "$D1")" ]
+done
+D=$(fresh spp-256)
+"$RT" -q --spp 256 -o "$D" "$T/scenes/s07_nesting_cap.txt"
+check "--spp 256 is accepted" [ $? -eq 0 -a -f "$D/s07_nesting_cap_0.ppm" ]
+for bad in "--spp 0" "--spp 8" "--spp 289" "--spp x" "--spp 257" "--spp -4" "--spp +4" "--spp 4x" \
+           "--spp=" "--spp= 4" "--spp"; do
+    D=$(fresh spp-bad)
+    # shellcheck disable=SC2086
+    "$RT" -o "$D" $bad "$S1" >"$TMP/stdout" 2>"$TMP/stderr"
+    rc=$?
+    check "usage error '$bad': exit 2, a message naming --spp, nothing written" \
+        [ $rc -eq 2 -a "$(grep -c -e --spp "$TMP/stderr")" -ge 1 -a ! -s "$TMP/stdout" -a -z "$(ls -A "$D")" ]
+done
 
 # ------------------------------------------------- faults and limits (§2, §4)
 # Whatever goes wrong: a clear message, exit 1, no partial or temporary file,

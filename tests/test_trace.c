@@ -1390,7 +1390,7 @@ static int render1(const char *text, Vec3 *L, uint64_t *rays)
         scene_free(&sc);
         return 0;
     }
-    view_init(&view, &sc, &sc.cam[0]);
+    view_init(&view, &sc, &sc.cam[0], 1);
     *rays = 0;
     *L = trace_pixel(&sc, &g, &view, 0, 0, rays);
     grid_free(&g);
@@ -1507,6 +1507,87 @@ static void test_shading(void)
     CHECK(rays == 1);
 }
 
+/* §9 supersampling. trace_rows' tiles and bundles give each pixel the mean
+ * of its samples that trace_pixel gives by single rays, bit for bit (both
+ * sum in one order), however the rows are split, with the same rays, on a
+ * scene of shadows, a mirror and glass, at 1, 4, 9 and 16 samples. And the
+ * sample grid is §9's: sample (a, b) lies a to the right, b down; the
+ * middle sample of 9 is the pixel's centre; 4 samples are the pixels of the
+ * image twice as wide and high, bit for bit. */
+static void test_supersampling(void)
+{
+    static const char text[] = "G 13 11 2 (10 20 30) (20 20 20)\n"
+        "C 0 (0 2 6) (0 -0.3 -1) (0 1 0) -1 1 -0.8 0.8 1.5 0 100\n"
+        "M 0 (0.5 0.5 0.5) (0.6 0.6 0.6) (0.3 0.3 0.3) 20 (0 0 0) 1 (1 1 1)\n"
+        "M 1 (0.1 0.1 0.1) (0.2 0.2 0.2) (0.5 0.5 0.5) 50 (0.6 0.6 0.6) 1 (1 1 1)\n"
+        "M 2 (0 0 0) (0.1 0.1 0.1) (0.5 0.5 0.5) 80 (0.1 0.1 0.1) 1.5 (0.2 0.3 0.4)\n"
+        "L (3 6 4) (240000 240000 240000)\nL (-4 3 2) (80000 40000 20000)\n"
+        "T (-20 -1 -20) (-20 -1 20) (20 -1 20) 0\nT (-20 -1 -20) (20 -1 20) (20 -1 -20) 0\n"
+        "S (-1 0 0) 1 1\nS (1.2 -0.2 0.5) 0.8 2\nS (0.2 1.5 -2) 0.6 0\n";
+    static const int spps[4] = {1, 4, 9, 16}, cuts[4] = {0, 3, 4, 11};
+    enum { W = 13, H = 11 };
+    unsigned char want[W * H * 3], whole[W * H * 3], split[W * H * 3];
+    Scene sc;
+    Grid g;
+    View view, twice;
+    int n, i, j, a, b, c, nsame = 0;
+    if (load(&sc, text) != 0) {
+        CHECK(0);
+        return;
+    }
+    if (grid_build(&g, &sc, 0, 1) != 0) {
+        CHECK(0);
+        scene_free(&sc);
+        return;
+    }
+    for (n = 0; n < 4; n++) {
+        uint64_t rays_px = 0, rays_whole = 0, rays_split = 0;
+        view_init(&view, &sc, &sc.cam[0], spps[n]);
+        for (j = 0; j < H; j++)
+            for (i = 0; i < W; i++) {
+                Vec3 L = trace_pixel(&sc, &g, &view, i, j, &rays_px);
+                unsigned char *o = want + (j * W + i) * 3;
+                o[0] = trace_to_byte(L.x);
+                o[1] = trace_to_byte(L.y);
+                o[2] = trace_to_byte(L.z);
+            }
+        trace_rows(&sc, &g, &view, 0, H, whole, &rays_whole);
+        for (c = 0; c < 3; c++)
+            trace_rows(&sc, &g, &view, cuts[c], cuts[c + 1], split + cuts[c] * W * 3, &rays_split);
+        CHECK(memcmp(whole, want, sizeof want) == 0 && memcmp(split, want, sizeof want) == 0);
+        CHECK(rays_px == rays_whole && rays_px == rays_split);
+        CHECK(rays_px >= (uint64_t)spps[n] * W * H);
+    }
+    view_init(&view, &sc, &sc.cam[0], 9);
+    twice = view;
+    twice.side = 1;
+    {
+        Vec3 d00 = view_ray(&view, 5, 4, 0, 0), d20 = view_ray(&view, 5, 4, 2, 0);
+        Vec3 d02 = view_ray(&view, 5, 4, 0, 2), mid = view_ray(&view, 5, 4, 1, 1);
+        Vec3 centre = view_ray(&twice, 5, 4, 0, 0);
+        /* the image plane's coordinates su / distance and sv / distance */
+        double u00 = v3_dot(d00, view.u) / v3_dot(d00, view.g), v00 = v3_dot(d00, view.v) / v3_dot(d00, view.g);
+        double u20 = v3_dot(d20, view.u) / v3_dot(d20, view.g), v20 = v3_dot(d20, view.v) / v3_dot(d20, view.g);
+        double u02 = v3_dot(d02, view.u) / v3_dot(d02, view.g), v02 = v3_dot(d02, view.v) / v3_dot(d02, view.g);
+        CHECK(u20 > u00 + 1e-3 && fabs(v20 - v00) < 1e-12);
+        CHECK(v02 < v00 - 1e-3 && fabs(u02 - u00) < 1e-12);
+        CHECK(mid.x == centre.x && mid.y == centre.y && mid.z == centre.z);
+    }
+    view_init(&view, &sc, &sc.cam[0], 4);
+    twice.width = 2 * W;
+    twice.height = 2 * H;
+    for (j = 0; j < H; j++)
+        for (i = 0; i < W; i++)
+            for (b = 0; b < 2; b++)
+                for (a = 0; a < 2; a++) {
+                    Vec3 d = view_ray(&view, i, j, a, b), e = view_ray(&twice, 2 * i + a, 2 * j + b, 0, 0);
+                    nsame += d.x == e.x && d.y == e.y && d.z == e.z;
+                }
+    CHECK(nsame == 4 * W * H);
+    grid_free(&g);
+    scene_free(&sc);
+}
+
 int main(void)
 {
     test_sphere();
@@ -1524,5 +1605,6 @@ int main(void)
     test_parallel_build();
     test_ties();
     test_shading();
+    test_supersampling();
     return check_summary();
 }
