@@ -378,6 +378,23 @@ for st in p03_coloured_lights p06_closed_mesh p09_glass_sphere p13_coloured_atte
     r2=$(sed -n 's/.*camera \(.*\): .* rays=\([0-9]*\) .*/\1 \2/p' "$TMP/stats_x2" | tr '\n' ' ')
     check "--spp 4 rays= that of the 2x-size image: $st ($r4)" [ -n "$r4" -a "$r4" = "$r2" ]
 done
+# §9: the mean is taken before clamping: the left half of the view an
+# ambient-only surface of radiance 400, the right half background 0, so two
+# of each row of samples see 400 at 4 and 16 samples: 200 (clamping first
+# gives 128)
+cat >"$SPP/half.txt" <<'EOF'
+G 1 1 0 (0 0 0) (400 400 400)
+C 0 (0 0 0) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100
+M 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)
+T (-100 -100 -5) (0 -100 -5) (0 100 -5) 0
+T (-100 -100 -5) (0 100 -5) (-100 100 -5) 0
+EOF
+solid_ppm 1 1 200 200 200 >"$SPP/want.ppm"
+for n in 4 16; do
+    "$RT" -q --spp $n -o "$SPP/n$n" "$SPP/half.txt"
+    check "--spp $n: the mean before clamping, (400 + 400 + 0 + 0) / 4 -> 200" \
+        cmp -s "$SPP/n$n/half_0.ppm" "$SPP/want.ppm"
+done
 # §9: the bytes do not depend on -j; --spp 1 is the default
 for s in $SCENES; do
     stem=$(basename "$s" .txt)
