@@ -8,7 +8,7 @@ SCENE_OBJS = scene.o scene_lex.o scene_read.o
 OBJS     = raytracer.o $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
 LIBOBJS  = $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
 TESTS    = tests/test_scene tests/test_trace tests/test_mem tests/test_png
-TOOLS    = tests/waitsig tests/raytracer_hooks
+TOOLS    = tests/waitsig tests/downsample tests/raytracer_hooks
 
 all: raytracer ppmdiff
 
@@ -53,6 +53,9 @@ ppmdiff: ppmdiff.c
 
 tests/waitsig: tests/waitsig.c
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/waitsig.c
+
+tests/downsample: tests/downsample.c
+	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ tests/downsample.c $(LDLIBS)
 
 test: raytracer ppmdiff $(TESTS) $(TOOLS)
 	sh tests/run.sh ./raytracer

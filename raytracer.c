@@ -53,6 +53,7 @@ typedef struct Options {
     size_t      ncam_items;
     CamItem    *cam_set;                /* the same sorted, overlaps merged */
     size_t      ncam_set;
+    int         spp;                    /* §9 samples per pixel */
 } Options;
 
 /* §2: an image this call has written, by its directory's device and inode
@@ -110,6 +111,8 @@ static void usage(FILE *f)
           "      --png              the same as --format png\n"
           "      --camera LIST      only the cameras of LIST: indices and ranges A:B,\n"
           "                         comma-separated (--camera 0,3,10:12; --camera=-4)\n"
+          "      --spp N            N samples per pixel on a sqrt(N) x sqrt(N) grid, N a\n"
+          "                         perfect square 1 to 256 (default 1)\n"
           "  -h, --help             this help\n"
           "      --version          the version\n"
           "  --                     end of options\n"
@@ -129,14 +132,15 @@ static int usage_error(const char *fmt, ...)
     return EXIT_USAGE;
 }
 
-static int parse_threads(const char *s, int *out)
+/* a count from 1 to MAX, decimal digits only (no sign, no blank) */
+static int parse_count(const char *s, long max, int *out)
 {
     char *end;
     long v;
     if (*s < '0' || *s > '9') return -1;
     errno = 0;
     v = strtol(s, &end, 10);
-    if (errno != 0 || *end != '\0' || v < 1 || v > MAX_THREADS) return -1;
+    if (errno != 0 || *end != '\0' || v < 1 || v > max) return -1;
     *out = (int)v;
     return 0;
 }
@@ -281,6 +285,7 @@ static int parse_options(int argc, char **argv, Options *opt)
     memset(opt, 0, sizeof *opt);
     opt->formats = FORMAT_PPM;
     opt->threads = ncpu < 1 ? 1 : ncpu > MAX_THREADS ? MAX_THREADS : (int)ncpu;
+    opt->spp = 1;
     for (i = 1; i < argc; i++) {
         const char *a = argv[i], *val;
         int r;
@@ -313,7 +318,7 @@ static int parse_options(int argc, char **argv, Options *opt)
         r = option_value(argc, argv, &i, "-j", "--threads", &val);
         if (r < 0) return -1 - usage_error("option '%s' needs a thread count", a);
         if (r > 0) {
-            if (parse_threads(val, &opt->threads) != 0)
+            if (parse_count(val, MAX_THREADS, &opt->threads) != 0)
                 return -1 - usage_error("bad thread count '%s' (1 to 1024)", val);
             continue;
         }
@@ -335,6 +340,13 @@ static int parse_options(int argc, char **argv, Options *opt)
         if (r < 0) return -1 - usage_error("option '%s' needs a list of cameras", a);
         if (r > 0) {
             if ((r = parse_cameras(val, opt)) != EXIT_OK) return -1 - r;
+            continue;
+        }
+        r = option_value(argc, argv, &i, NULL, "--spp", &val);
+        if (r < 0) return -1 - usage_error("option '%s' needs a sample count", a);
+        if (r > 0) {
+            if (parse_count(val, TRACE_MAX_SPP, &opt->spp) != 0 || trace_spp_side(opt->spp) == 0)
+                return -1 - usage_error("bad --spp sample count '%s' (a perfect square, 1 to 256)", val);
             continue;
         }
         return -1 - usage_error("unknown option '%s'", a);
@@ -772,7 +784,7 @@ static int run_scene(const char *path, const Options *opt, Pool *pool, int *pool
         View view;
         double r0, r1;
         uint64_t rays;
-        view_init(&view, &sc, cam);
+        view_init(&view, &sc, cam, opt->spp);
         r0 = now();
         rays = render(pool, &sc, &g, &view, rgb, progress, path);
         r1 = now();
