@@ -710,7 +710,7 @@ for st in p03_coloured_lights p06_closed_mesh p09_glass_sphere p13_coloured_atte
         for k in 2 3; do
             n=$((k * k))
             if "$DOWN" $k "$SPP/${st}_x${k}_$cam" "$SPP/down.ppm" 2>"$TMP/stderr"; then
-                if [ $k = 2 ]; then r=$("$DIFF" -t 1 -f 0 "$SPP/n4/${st}_$cam" "$SPP/down.ppm")
+                if [ $k = 2 ]; then r=$("$DIFF" --tol 1 --max-bad 0 "$SPP/n4/${st}_$cam" "$SPP/down.ppm")
                 else r=$("$DIFF" "$SPP/n9/${st}_$cam" "$SPP/down.ppm"); fi
                 check "--spp $n = the ${k}x-size image in ${k}x$k means: ${st}_$cam ($r)" [ $? -eq 0 ]
             else
