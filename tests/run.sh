@@ -391,9 +391,10 @@ T (-100 -100 -5) (0 100 -5) (-100 100 -5) 0
 EOF
 solid_ppm 1 1 200 200 200 >"$SPP/want.ppm"
 for n in 4 16; do
-    "$RT" -q --spp $n -o "$SPP/n$n" "$SPP/half.txt"
+    mkdir -p "$SPP/h$n"
+    "$RT" -q --spp $n -o "$SPP/h$n" "$SPP/half.txt"
     check "--spp $n: the mean before clamping, (400 + 400 + 0 + 0) / 4 -> 200" \
-        cmp -s "$SPP/n$n/half_0.ppm" "$SPP/want.ppm"
+        cmp -s "$SPP/h$n/half_0.ppm" "$SPP/want.ppm"
 done
 # §9: the bytes do not depend on -j; --spp 1 is the default
 for s in $SCENES; do
