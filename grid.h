@@ -117,12 +117,4 @@ int  grid_any_hint(const Grid *g, const Ray *r, double tmin, double tmax, uint32
 int  grid_any_bundle(const Grid *g, const Ray *r, const double *tmax, int n, Vec3 apex,
                      uint32_t *hint, unsigned char *blocked);
 
-/* The single-precision triangle test alone (for the unit tests): 1 and *t
- * where the ray meets the triangle V (9 floats), whatever the sign of t. */
-int  grid_triangle_test(const Ray *r, const float *v, float *t);
-
-/* The double-precision sphere test alone: 1 and *t, the first root in
- * (tmin, tmax). */
-int  grid_sphere_test(const Ray *r, Vec3 c, double radius, double tmin, double tmax, double *t);
-
 #endif

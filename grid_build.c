@@ -38,7 +38,7 @@
 #define GRID_MAX_CELLS  (1u << 26)
 #define GRID_SUB_MAX_AXIS 128
 
-/* axis A of L cut into its n[a] cells */
+/* axis A of LV cut into its n[a] cells */
 static void set_cells(GridLevel *lv, int a)
 {
     lv->cell[a] = (lv->hi[a] - lv->lo[a]) / lv->n[a];
@@ -142,8 +142,8 @@ static void thin_axes(const Grid *g, GridLevel *lv)
  * grid for a cloud: bench/RESULTS.md). */
 #define GRID_SPHERE_SHARE 0.25
 
-/* 1 when the primitives form surfaces rather than fill space (see the top of
- * the file): in a grid of one cell per primitive over a sample of them,
+/* 1 when the primitives form surfaces rather than fill space (the two
+ * shapes above): in a grid of one cell per primitive over a sample of them,
  * fewer than half the cells are touched, and spheres are fewer than
  * GRID_SPHERE_SHARE of them. -1 when out of memory. */
 static int looks_like_surfaces(const Grid *g)
@@ -518,7 +518,7 @@ static void cell_sheet(const Grid *g, size_t c, float *out)
     if (out[4] < hi) out[4] = nextafterf(out[4], INFINITY);
 }
 
-/* the references in sub-grid S's cells */
+/* the references in the cells of sub-grid S */
 static size_t sub_refs(const Grid *g, uint32_t s)
 {
     const GridLevel *lv = &g->sub[s];

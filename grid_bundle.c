@@ -44,7 +44,7 @@ HOT void bundle_block(Bundle *b, int j)
 }
 
 /* Primitives P[0 .. n-1] for the any query Q of ray R, triangles four at
- * a time as visit takes them; 1 when one blocks it. */
+ * a time as try_cell takes them; 1 when one blocks it. */
 HOT int list_any(const Grid *g, const Ray *r, const uint32_t *p, int n, Query *q)
 {
     int k = 0;

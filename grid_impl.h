@@ -24,8 +24,9 @@
  *   margin_of       a primitive goes into every cell its bounds, widened by
  *                   it, overlap (2^-18 of the largest |coordinate|)
  *   place_half      the triangle-box test takes cells two margins larger
- *   sep_tolerance   and lets its projections be off by 2^-30 of their
- *                   magnitude (GRID_ULPS / 4096), far more than their rounding
+ *   sep_tolerance   and lets a projection be off by 4 * 2^-30 (GRID_ULPS /
+ *                   4096) of the largest coordinate per unit of the axis,
+ *                   far more than its rounding
  *   query_slack     a walk reaches this far beyond its range and each
  *                   cell's part: a margin's worth of the origin's and the
  *                   scene's coordinates, plus 2^-50 of a far origin's shift
@@ -164,6 +165,17 @@ HOT double *layers_box(const Grid *g, int i, int ahead_up)
 {
     return g->layer_box + 12 * (size_t)i + (ahead_up ? 0 : 6);
 }
+
+/* ------------------------------------------------------------------ */
+/* the kernels alone, for the unit tests (grid_walk.c)                 */
+
+/* The single-precision triangle test: 1 and *t where the ray meets the
+ * triangle V (9 floats), whatever the sign of t. */
+int grid_triangle_test(const Ray *r, const float *v, float *t);
+
+/* The double-precision sphere test: 1 and *t, the first root in
+ * (tmin, tmax). */
+int grid_sphere_test(const Ray *r, Vec3 c, double radius, double tmin, double tmax, double *t);
 
 /* ------------------------------------------------------------------ */
 /* the build's parts (grid_build.c, grid_place.c, grid_order.c)        */

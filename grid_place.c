@@ -26,7 +26,7 @@ void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
     }
 }
 
-/* the cells [c0, c1] of level L that the box [lo, hi], widened by the
+/* the cells [c0, c1] of level LV that the box [lo, hi], widened by the
  * margin, overlaps; 0 if it misses the level's box */
 int box_cells(const GridLevel *lv, const double lo[3], const double hi[3], double margin,
                      int c0[3], int c1[3])
@@ -152,7 +152,7 @@ HOT void add_ref(uint32_t *start, uint32_t *prims, size_t cell, uint32_t p, int 
     else start[cell]++;
 }
 
-/* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of L it
+/* Count (FILL 0) or scatter (FILL 1) primitive P into the cells of LV it
  * overlaps: counting adds one to start[cell], scattering stores P at
  * --start[cell]. A sphere goes into every cell its bounds overlap, a
  * triangle into those of them that Sep does not part it from: counting

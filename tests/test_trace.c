@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "grid.h"
+#include "grid_impl.h"
 #include "scene.h"
 #include "trace.h"
 #include "vec.h"
@@ -604,12 +605,12 @@ static int in_cell(const Grid *g, size_t c, uint32_t p)
 
 /* Every triangle is in every cell it meets, on every level: the top level's
  * cells for all triangles, a sub-grid's for those of its top cell. Cells are
- * taken larger by the grid's margin (2^-18 of its largest coordinate), as
+ * taken larger by the grid's margin (grid_impl.h: margin_of), as
  * far as a walk needs them. *REFS: the references of triangles; *MET: the pairs of a
  * cell and a triangle that meets it. */
 static int cells_ok(const Grid *g, size_t *refs, size_t *met)
 {
-    const double e = g->maxabs / 262144.0;
+    const double e = margin_of(g);
     const size_t ntop = (size_t)g->top.n[0] * g->top.n[1] * g->top.n[2];
     size_t c, s;
     uint32_t p;
@@ -619,20 +620,20 @@ static int cells_ok(const Grid *g, size_t *refs, size_t *met)
         for (p = g->cell_start[c]; p < g->cell_start[c + 1]; p++) *refs += g->cell_prims[p] < g->ntri;
     for (s = 0; s <= g->nsub; s++) {
         /* level s: the top (0), or sub-grid s - 1, whose top cell is tc */
-        const GridLevel *L = s == 0 ? &g->top : &g->sub[s - 1];
+        const GridLevel *lv = s == 0 ? &g->top : &g->sub[s - 1];
         size_t tc = 0;
         int x, y, z, k;
         if (s > 0)
             while (tc < ntop && g->cell_sub[tc] != (int32_t)(s - 1)) tc++;
-        for (z = 0; z < L->n[2]; z++)
-            for (y = 0; y < L->n[1]; y++)
-                for (x = 0; x < L->n[0]; x++) {
+        for (z = 0; z < lv->n[2]; z++)
+            for (y = 0; y < lv->n[1]; y++)
+                for (x = 0; x < lv->n[0]; x++) {
                     const int i[3] = {x, y, z};
-                    const size_t cell = L->cell0 + ((size_t)z * L->n[1] + y) * L->n[0] + x;
+                    const size_t cell = lv->cell0 + ((size_t)z * lv->n[1] + y) * lv->n[0] + x;
                     double lo[3], hi[3];
                     for (k = 0; k < 3; k++) {
-                        lo[k] = L->lo[k] + i[k] * L->cell[k];
-                        hi[k] = lo[k] + L->cell[k];
+                        lo[k] = lv->lo[k] + i[k] * lv->cell[k];
+                        hi[k] = lo[k] + lv->cell[k];
                     }
                     for (p = 0; p < g->ntri; p++) {
                         if (s > 0 && !in_cell(g, tc, p)) continue;
