@@ -909,6 +909,43 @@ static void flat_box(void)
     scene_free(&sc);
 }
 
+/* A fan of triangles sharing the vertex P, the corner of their bounds, so
+ * that P is the corner of a sub-grid's box: rays through P that enter the
+ * box through one face there and leave it through another touch the box
+ * at P alone, where the clip to the box (widened by the margin) must still
+ * keep them (grid_build.c: sub_level). They get brute force's answers. */
+static void load_grids(Buf *b, Scene *sc, Grid *g, Grid *bf);
+
+static void subgrid_corner(void)
+{
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 4711;
+    const Vec3 p = v3(0.3125, -0.1875, 0.4375);
+    int i, nbad = 0, hits = 0;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "C 0 (0 0 9) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n");
+    for (i = 0; i < 200; i++) {
+        const Vec3 q = v3_add(p, v3(range(&st, 0.01, 0.5), range(&st, 0, 0.5), range(&st, 0, 0.5)));
+        const Vec3 r = v3_add(p, v3(range(&st, 0, 0.5), range(&st, 0.01, 0.5), range(&st, 0, 0.5)));
+        tri_line(&b, p, q, r, 0);
+    }
+    load_grids(&b, &sc, &g, &bf);
+    CHECK(g.nsub > 0);
+    for (i = 0; i < 20000; i++) {
+        /* in through the face x = p.x, out through y = p.y, at P */
+        const Vec3 d = v3_norm(v3(range(&st, 0.05, 1), -range(&st, 0.05, 1), range(&st, -1, 1)));
+        const Vec3 o = v3_madd(p, d, -range(&st, 0.5, 3));
+        nbad += !same_answers(&g, &bf, o, v3_norm(v3_sub(p, o)), INFINITY, &hits);
+    }
+    CHECK(nbad == 0);
+    CHECK(hits > 1000);
+    grid_free(&g);
+    grid_free(&bf);
+    scene_free(&sc);
+}
+
 /* B's scene in *SC (B's text freed), its grid *G and a brute-force one *BF */
 static void load_grids(Buf *b, Scene *sc, Grid *g, Grid *bf)
 {
@@ -1534,6 +1571,7 @@ int main(void)
     test_cells();
     test_grid_vs_brute();
     flat_box();
+    subgrid_corner();
     test_bundles();
     test_sheets();
     test_empty_start();
