@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "grid.h"
+#include "grid_impl.h"
 #include "scene.h"
 #include "trace.h"
 #include "vec.h"
@@ -604,12 +605,12 @@ static int in_cell(const Grid *g, size_t c, uint32_t p)
 
 /* Every triangle is in every cell it meets, on every level: the top level's
  * cells for all triangles, a sub-grid's for those of its top cell. Cells are
- * taken larger by the grid's margin (2^-18 of its largest coordinate), as
+ * taken larger by the grid's margin (grid_impl.h: margin_of), as
  * far as a walk needs them. *REFS: the references of triangles; *MET: the pairs of a
  * cell and a triangle that meets it. */
 static int cells_ok(const Grid *g, size_t *refs, size_t *met)
 {
-    const double e = g->maxabs / 262144.0;
+    const double e = margin_of(g);
     const size_t ntop = (size_t)g->top.n[0] * g->top.n[1] * g->top.n[2];
     size_t c, s;
     uint32_t p;
@@ -619,20 +620,20 @@ static int cells_ok(const Grid *g, size_t *refs, size_t *met)
         for (p = g->cell_start[c]; p < g->cell_start[c + 1]; p++) *refs += g->cell_prims[p] < g->ntri;
     for (s = 0; s <= g->nsub; s++) {
         /* level s: the top (0), or sub-grid s - 1, whose top cell is tc */
-        const GridLevel *L = s == 0 ? &g->top : &g->sub[s - 1];
+        const GridLevel *lv = s == 0 ? &g->top : &g->sub[s - 1];
         size_t tc = 0;
         int x, y, z, k;
         if (s > 0)
             while (tc < ntop && g->cell_sub[tc] != (int32_t)(s - 1)) tc++;
-        for (z = 0; z < L->n[2]; z++)
-            for (y = 0; y < L->n[1]; y++)
-                for (x = 0; x < L->n[0]; x++) {
+        for (z = 0; z < lv->n[2]; z++)
+            for (y = 0; y < lv->n[1]; y++)
+                for (x = 0; x < lv->n[0]; x++) {
                     const int i[3] = {x, y, z};
-                    const size_t cell = L->cell0 + ((size_t)z * L->n[1] + y) * L->n[0] + x;
+                    const size_t cell = lv->cell0 + ((size_t)z * lv->n[1] + y) * lv->n[0] + x;
                     double lo[3], hi[3];
                     for (k = 0; k < 3; k++) {
-                        lo[k] = L->lo[k] + i[k] * L->cell[k];
-                        hi[k] = lo[k] + L->cell[k];
+                        lo[k] = lv->lo[k] + i[k] * lv->cell[k];
+                        hi[k] = lo[k] + lv->cell[k];
                     }
                     for (p = 0; p < g->ntri; p++) {
                         if (s > 0 && !in_cell(g, tc, p)) continue;
@@ -905,6 +906,43 @@ static void flat_box(void)
     CHECK(grid_build(&g, &sc, 0, 1) == 0);
     CHECK(!(2 * g.top.cell[1] < g.top.cell[0]));
     grid_free(&g);
+    scene_free(&sc);
+}
+
+/* A fan of triangles sharing the vertex P, the corner of their bounds, so
+ * that P is the corner of a sub-grid's box: rays through P that enter the
+ * box through one face there and leave it through another touch the box
+ * at P alone, where the clip to the box (widened by the margin) must still
+ * keep them (grid_build.c: sub_level). They get brute force's answers. */
+static void load_grids(Buf *b, Scene *sc, Grid *g, Grid *bf);
+
+static void subgrid_corner(void)
+{
+    Buf b = {NULL, 0, 0};
+    Scene sc;
+    Grid g, bf;
+    uint64_t st = 4711;
+    const Vec3 p = v3(0.3125, -0.1875, 0.4375);
+    int i, nbad = 0, hits = 0;
+    bprintf(&b, "G 8 8 0 (0 0 0) (0 0 0)\nM 0 (1 1 1) (0 0 0) (0 0 0) 1 (0 0 0) 1 (1 1 1)\n"
+                "C 0 (0 0 9) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100\n");
+    for (i = 0; i < 200; i++) {
+        const Vec3 q = v3_add(p, v3(range(&st, 0.01, 0.5), range(&st, 0, 0.5), range(&st, 0, 0.5)));
+        const Vec3 r = v3_add(p, v3(range(&st, 0, 0.5), range(&st, 0.01, 0.5), range(&st, 0, 0.5)));
+        tri_line(&b, p, q, r, 0);
+    }
+    load_grids(&b, &sc, &g, &bf);
+    CHECK(g.nsub > 0);
+    for (i = 0; i < 20000; i++) {
+        /* in through the face x = p.x, out through y = p.y, at P */
+        const Vec3 d = v3_norm(v3(range(&st, 0.05, 1), -range(&st, 0.05, 1), range(&st, -1, 1)));
+        const Vec3 o = v3_madd(p, d, -range(&st, 0.5, 3));
+        nbad += !same_answers(&g, &bf, o, v3_norm(v3_sub(p, o)), INFINITY, &hits);
+    }
+    CHECK(nbad == 0);
+    CHECK(hits > 1000);
+    grid_free(&g);
+    grid_free(&bf);
     scene_free(&sc);
 }
 
@@ -1614,6 +1652,7 @@ int main(void)
     test_cells();
     test_grid_vs_brute();
     flat_box();
+    subgrid_corner();
     test_bundles();
     test_sheets();
     test_empty_start();
