@@ -88,48 +88,58 @@ static uint32_t adler_combine(uint32_t a1, uint32_t a2, size_t n2)
 
 /* ------------------------------------------------------------ filtering */
 
-static int paeth(int a, int b, int c)
+/* PNG's Paeth predictor. A wins when PA is at most the smaller of PB and
+ * PC, so one minimum and two selections decide it (ties to A, then B, as
+ * the PNG spec orders); compilers turn the selections into conditional
+ * moves, which matters because the outcome is unpredictable. */
+static inline unsigned paeth(unsigned a, unsigned b, unsigned c)
 {
-    int pa = abs(b - c), pb = abs(a - c), pc = abs(a + b - 2 * c);
-    if (pa <= pb && pa <= pc) return a;
-    return pb <= pc ? b : c;
+    int p1 = (int)b - (int)c, p2 = (int)a - (int)c;
+    int pa = abs(p1), pb = abs(p2), pc = abs(p1 + p2);
+    unsigned bc = pb <= pc ? b : c;
+    int pbc = pb <= pc ? pb : pc;
+    return pa <= pbc ? a : bc;
 }
 
-/* |V| of the byte V read as a signed value, as the heuristic below counts it */
-static int sabs(int v)
+/* The signed magnitude of each residual byte as PNG's heuristic counts it:
+ * V below 128, otherwise 256 - V (the byte read as a two's complement
+ * value). A lookup costs less than the arithmetic in the row loops. */
+static void sabs_table(unsigned char *t)
 {
-    v &= 0xFF;
-    return v < 128 ? v : 256 - v;
+    int v;
+    for (v = 0; v < 256; v++) t[v] = (unsigned char)(v < 128 ? v : 256 - v);
 }
 
 /* Filter the row CUR (N bytes; PREV the row above, all zeros for the first
  * row) into OUT: the filter type byte, then N bytes. The filter with the
- * least sum of the bytes taken as signed values wins (PNG's recommended
- * heuristic; ties to the lower type). The sums come from a first pass that
- * stores nothing, so no row-sized scratch per filter is needed; the first 3
- * bytes have no left neighbour (a = c = 0). */
+ * least sum of the bytes taken as signed values (SABS, from sabs_table)
+ * wins (PNG's recommended heuristic; ties to the lower type). The sums come
+ * from passes that store nothing, so no row-sized scratch per filter is
+ * needed, and the winner's bytes from one more; the first 3 bytes have no
+ * left neighbour (a = c = 0, where Paeth predicts b). Paeth has a loop of
+ * its own so that neither loop runs out of registers. */
 static void filter_row(const unsigned char *cur, const unsigned char *prev, size_t n,
-                       unsigned char *out)
+                       const unsigned char *sabs, unsigned char *out)
 {
     unsigned long s0 = 0, s1 = 0, s2 = 0, s3 = 0, s4 = 0, best_sum;
     size_t i, m = n < 3 ? n : 3;
     int best = 0;
     for (i = 0; i < m; i++) {
-        int x = cur[i], b = prev[i];
-        s0 += (unsigned long)sabs(x);
-        s1 += (unsigned long)sabs(x);
-        s2 += (unsigned long)sabs(x - b);
-        s3 += (unsigned long)sabs(x - (b >> 1));
-        s4 += (unsigned long)sabs(x - b);       /* Paeth of (0, b, 0) is b */
+        unsigned x = cur[i], b = prev[i];
+        s0 += sabs[x];
+        s1 += sabs[x];
+        s2 += sabs[(x - b) & 0xFF];
+        s3 += sabs[(x - (b >> 1)) & 0xFF];
+        s4 += sabs[(x - b) & 0xFF];
     }
     for (; i < n; i++) {
-        int x = cur[i], a = cur[i - 3], b = prev[i], c = prev[i - 3];
-        s0 += (unsigned long)sabs(x);
-        s1 += (unsigned long)sabs(x - a);
-        s2 += (unsigned long)sabs(x - b);
-        s3 += (unsigned long)sabs(x - ((a + b) >> 1));
-        s4 += (unsigned long)sabs(x - paeth(a, b, c));
+        unsigned x = cur[i], a = cur[i - 3], b = prev[i];
+        s0 += sabs[x];
+        s1 += sabs[(x - a) & 0xFF];
+        s2 += sabs[(x - b) & 0xFF];
+        s3 += sabs[(x - ((a + b) >> 1)) & 0xFF];
     }
+    for (i = m; i < n; i++) s4 += sabs[(cur[i] - paeth(cur[i - 3], prev[i], prev[i - 3])) & 0xFF];
     best_sum = s0;
     if (s1 < best_sum) best = 1, best_sum = s1;
     if (s2 < best_sum) best = 2, best_sum = s2;
@@ -142,7 +152,8 @@ static void filter_row(const unsigned char *cur, const unsigned char *prev, size
         memcpy(out, cur, n);
         break;
     case 1:
-        for (i = 0; i < n; i++) out[i] = (unsigned char)(cur[i] - (i >= 3 ? cur[i - 3] : 0));
+        memcpy(out, cur, m);
+        for (i = m; i < n; i++) out[i] = (unsigned char)(cur[i] - cur[i - 3]);
         break;
     case 2:
         for (i = 0; i < n; i++) out[i] = (unsigned char)(cur[i] - prev[i]);
@@ -431,6 +442,7 @@ typedef struct Symbols {
 typedef struct Scratch {
     unsigned char *filt;            /* the band's filtered rows */
     unsigned char *zero;            /* a row of zeros: the first row's "above" */
+    unsigned char sabs[256];        /* see sabs_table */
     int32_t head[HASH_SIZE];        /* the latest position of each hash, or -1 */
     int32_t prev[WSIZE];            /* the position before it with the same hash */
     Symbols sy;
@@ -702,7 +714,7 @@ static void encode_band(Job *jb, Scratch *s, int k)
     if (y1 > jb->h) y1 = jb->h;
     for (y = y0; y < y1; y++) {
         const unsigned char *cur = jb->rgb + (size_t)y * rb;
-        filter_row(cur, y > 0 ? cur - rb : s->zero, rb, s->filt + (size_t)(y - y0) * (rb + 1));
+        filter_row(cur, y > 0 ? cur - rb : s->zero, rb, s->sabs, s->filt + (size_t)(y - y0) * (rb + 1));
     }
     n = (size_t)(y1 - y0) * (rb + 1);
     memset(&bw, 0, sizeof bw);
@@ -730,6 +742,7 @@ static void *worker(void *arg)
     size_t n = (size_t)jb->rows_per_band * (jb->rowbytes + 1);
     Scratch *s = malloc(sizeof *s);
     if (s == NULL) return NULL;
+    sabs_table(s->sabs);
     s->filt = malloc(n);
     s->zero = calloc(jb->rowbytes, 1);
     if (s->filt != NULL && s->zero != NULL) {
