@@ -593,7 +593,9 @@ static int32_t insert(Scratch *s, const unsigned char *in, size_t i)
 }
 
 /* How many of the first LIMIT bytes at P and Q are equal. Eight at a time
- * while they agree (memcpy: no alignment assumed), then byte by byte. */
+ * while they agree (memcpy: no alignment assumed); where eight differ, a
+ * little-endian GCC or Clang build counts the equal bytes from the lowest
+ * set bit of their XOR, anything else (and -DGRID_NO_SIMD) byte by byte. */
 static int match_length(const unsigned char *p, const unsigned char *q, int limit)
 {
     int l = 0;
@@ -601,7 +603,14 @@ static int match_length(const unsigned char *p, const unsigned char *q, int limi
         uint64_t x, y;
         memcpy(&x, p + l, 8);
         memcpy(&y, q + l, 8);
-        if (x != y) break;
+        if (x != y) {
+#if defined(__GNUC__) && defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__ && \
+    !defined(GRID_NO_SIMD)
+            return l + (__builtin_ctzll(x ^ y) >> 3);
+#else
+            break;
+#endif
+        }
         l += 8;
     }
     while (l < limit && p[l] == q[l]) l++;
