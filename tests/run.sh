@@ -380,8 +380,8 @@ for st in p03_coloured_lights p06_closed_mesh p09_glass_sphere p13_coloured_atte
 done
 # §9: the mean is taken before clamping: the left half of the view an
 # ambient-only surface of radiance 400, the right half background 0, so two
-# of each row of samples see 400 at 4 and 16 samples: 200 (clamping first
-# gives 128)
+# of each row of samples see 400 at 4, 16 and 256 samples: 200 (clamping
+# first gives 128)
 cat >"$SPP/half.txt" <<'EOF'
 G 1 1 0 (0 0 0) (400 400 400)
 C 0 (0 0 0) (0 0 -1) (0 1 0) -1 1 -1 1 1 0 100
@@ -390,7 +390,7 @@ T (-100 -100 -5) (0 -100 -5) (0 100 -5) 0
 T (-100 -100 -5) (0 100 -5) (-100 100 -5) 0
 EOF
 solid_ppm 1 1 200 200 200 >"$SPP/want.ppm"
-for n in 4 16; do
+for n in 4 16 256; do
     mkdir -p "$SPP/h$n"
     "$RT" -q --spp $n -o "$SPP/h$n" "$SPP/half.txt"
     check "--spp $n: the mean before clamping, (400 + 400 + 0 + 0) / 4 -> 200" \
@@ -419,9 +419,6 @@ for st in p09_glass_sphere p13_coloured_attenuation p16_multi_cam s10_shadow_bun
     for f in "$D1"/*.ppm; do cmp -s "$f" "$D7/$(basename "$f")" || ok=1; done
     check "--spp 16 -j1 -j7 same bytes: $st" [ $ok = 0 -a -n "$(ls "$D1")" ]
 done
-D=$(fresh spp-256)
-"$RT" -q --spp 256 -o "$D" "$T/scenes/s07_nesting_cap.txt"
-check "--spp 256 is accepted" [ $? -eq 0 -a -f "$D/s07_nesting_cap_0.ppm" ]
 for bad in "--spp 0" "--spp 8" "--spp 289" "--spp x" "--spp 257" "--spp -4" "--spp +4" "--spp 4x" \
            "--spp=" "--spp= 4" "--spp"; do
     D=$(fresh spp-bad)
