@@ -50,12 +50,16 @@ static void set_cells(GridLevel *lv, int a)
  * others share its part. */
 static void choose_resolution(GridLevel *lv, double target, int maxaxis)
 {
-    double ext[3], vol, k;
+    double ext[3], vol, k, widest = 0;
     int fixed[3] = {0, 0, 0}, nfree, a, round;
     for (a = 0; a < 3; a++) {
         ext[a] = lv->hi[a] - lv->lo[a];
+        if (ext[a] > widest) widest = ext[a];
         lv->n[a] = 1;
     }
+    /* in units of the widest extent, so that the volume neither underflows
+     * (a box 1e-300 wide) nor overflows */
+    for (a = 0; a < 3; a++) ext[a] = widest > 0 ? ext[a] / widest : 0;
     for (round = 0; round < 3; round++) {
         double rest = target;
         vol = 1;
@@ -238,8 +242,55 @@ static void top_refs(const Grid *g, size_t c, size_t ntop, const uint32_t **p, c
     *end = g->cell_prims + (c + 1 < ntop ? g->cell_start[c + 1] : g->nrefs);
 }
 
-/* A dense top cell's sub-grid: the cell's box shrunk to its primitives. */
-static void sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *lv)
+/* the surface area of the box [lo, hi], and of a cell of LV */
+static double box_area(const double lo[3], const double hi[3])
+{
+    const double x = hi[0] - lo[0], y = hi[1] - lo[1], z = hi[2] - lo[2];
+    return 2 * (x * y + y * z + z * x);
+}
+
+static double cell_area(const GridLevel *lv)
+{
+    return 2 * (lv->cell[0] * lv->cell[1] + lv->cell[1] * lv->cell[2] + lv->cell[2] * lv->cell[0]);
+}
+
+/* the cost model's expected tests per ray that enters a box of area AREA,
+ * of level LV inside it whose cells hold REFS references in all */
+static double level_cost(const GridLevel *lv, double area, double refs)
+{
+    return cell_area(lv) / area * (GRID_COST_STEP * (double)level_cells(lv) + refs);
+}
+
+/* 1 when every cell of LV is wide enough for its inverse to be finite */
+static int cells_finite(const GridLevel *lv)
+{
+    int k;
+    for (k = 0; k < 3; k++)
+        if (!(lv->inv_cell[k] < INFINITY)) return 0;
+    return 1;
+}
+
+/* Sub_level's choice of LV's cells (its box set) for the N references P of
+ * a top cell of TOP: GRID_LAMBDA_SUB cells per primitive, where the cost
+ * model says that costs less than GRID_COST_SUB times N tests per ray.
+ * Its references counted by bounds, or UINT64_MAX where it does not pay. */
+static uint64_t sub_choose(const Grid *g, GridLevel *lv, const GridLevel *top, const uint32_t *p,
+                           size_t n)
+{
+    uint64_t refs;
+    choose_resolution(lv, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
+    if (!cells_finite(lv)) return UINT64_MAX;
+    refs = bound_refs(g, lv, p, n);
+    if (GRID_COST_STEP + level_cost(lv, cell_area(top), (double)refs) < GRID_COST_SUB * (double)n)
+        return refs;
+    return UINT64_MAX;
+}
+
+/* A dense top cell's sub-grid: the cell's box shrunk to its primitives,
+ * with about GRID_LAMBDA_SUB cells per primitive where the cost model
+ * wants it. Returns its references counted by bounds, or UINT64_MAX where
+ * the cell is better left as it is. */
+static uint64_t sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *lv)
 {
     const uint32_t *p, *end;
     size_t n, rest = c;
@@ -263,7 +314,7 @@ static void sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *
         lv->lo[k] = blo[k] > clo ? blo[k] : clo;
         lv->hi[k] = bhi[k] < chi ? bhi[k] : chi;
     }
-    choose_resolution(lv, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
+    return sub_choose(g, lv, top, p - n, n);
 }
 
 static void *part_sub_levels(void *arg)
@@ -272,7 +323,8 @@ static void *part_sub_levels(void *arg)
     Grid *g = pt->g;
     size_t c;
     for (c = pt->c0; c < pt->c1; c++)
-        if (g->cell_sub[c] >= 0) sub_level(g, &g->top, c, &g->sub[g->cell_sub[c]]);
+        if (g->cell_sub[c] >= 0)
+            pt->sub_est[g->cell_sub[c]] = sub_level(g, &g->top, c, &g->sub[g->cell_sub[c]]);
     return NULL;
 }
 
@@ -322,12 +374,33 @@ static void split_cells(const Grid *g, BuildPart *part, int n)
     }
 }
 
-/* Sub-grids in the top cells holding more than DENSE primitives: their
- * cells and references are appended to the top level's arrays. */
+/* The sub-grids that the cost model wants, in top-cell order while the
+ * budget lasts, by their references counted by bounds EST (cell_sub
+ * renumbered, the others -1). */
+static void keep_subgrids(Grid *g, const uint64_t *est)
+{
+    uint64_t left = ref_budget(g) > g->nrefs ? ref_budget(g) - g->nrefs : 0;
+    uint32_t kept = 0;
+    size_t c;
+    for (c = 0; c < g->ncells; c++) {
+        const int32_t s = g->cell_sub[c];
+        if (s < 0) continue;
+        g->cell_sub[c] = -1;
+        if (est[s] > left) continue;
+        left -= est[s];
+        g->sub[kept] = g->sub[s];
+        g->cell_sub[c] = (int32_t)kept++;
+    }
+    g->nsub = kept;
+}
+
+/* Sub-grids in the top cells holding more than DENSE primitives where the
+ * cost model wants them: their cells and references are appended to the
+ * top level's arrays. */
 static int build_subgrids(Grid *g, BuildPart *part, int nparts, uint32_t dense)
 {
     size_t ntop = g->ncells, c, i, total_cells = ntop;
-    uint64_t total_refs = g->nrefs;
+    uint64_t total_refs = g->nrefs, *est;
     uint32_t *start, *prims;
     int k;
     for (c = 0; c < ntop; c++) {
@@ -336,9 +409,17 @@ static int build_subgrids(Grid *g, BuildPart *part, int nparts, uint32_t dense)
     }
     if (g->nsub == 0) return 0;
     g->sub = mem_alloc(g->nsub * sizeof *g->sub);
-    if (g->sub == NULL) return -1;
+    est = mem_alloc(g->nsub * sizeof *est);
+    if (g->sub == NULL || est == NULL) {
+        mem_free(est);
+        return -1;
+    }
     split_cells(g, part, nparts);
+    for (k = 0; k < nparts; k++) part[k].sub_est = est;
     par_run(part_sub_levels, part, sizeof *part, nparts);
+    keep_subgrids(g, est);
+    mem_free(est);
+    if (g->nsub == 0) return 0;
     /* the sub-grids' cells follow the top level's, in top-cell order */
     for (i = 0; i < g->nsub; i++) {
         g->sub[i].cell0 = (uint32_t)total_cells;
@@ -366,6 +447,87 @@ static int build_subgrids(Grid *g, BuildPart *part, int nparts, uint32_t dense)
     par_run(part_scatter_subs, part, sizeof *part, nparts);
     g->ncells = total_cells;
     g->nrefs = (size_t)total_refs;
+    return 0;
+}
+
+static void *part_bound_refs(void *arg)
+{
+    BuildPart *pt = arg;
+    uint32_t p;
+    pt->refs = 0;
+    for (p = pt->p0; p < pt->p1; p++) pt->refs += bound_cells(pt->g, pt->level, p);
+    return NULL;
+}
+
+/* place_prim's count of the part's primitives in its level, into its own
+ * counters (start), stopping past REFS; its log keeps one primitive's
+ * answers at a time */
+static void *part_place_refs(void *arg)
+{
+    BuildPart *pt = arg;
+    const uint64_t limit = pt->refs;
+    uint32_t p;
+    pt->refs = 0;
+    for (p = pt->p0; p < pt->p1 && pt->refs <= limit && !pt->log.failed; p++) {
+        pt->refs += place_prim(pt->g, pt->level, p, pt->start, NULL, 0, &pt->log);
+        pt->log.n = 0;
+    }
+    return NULL;
+}
+
+/* The references of all primitives in LV: counted by bounds (EXACT 0) or
+ * as place_prim makes them (EXACT 1), then only up to a little past
+ * LIMIT; UINT64_MAX when out of memory. */
+static uint64_t level_refs(BuildPart *part, int nparts, const GridLevel *lv, int exact,
+                           uint64_t limit)
+{
+    uint64_t refs = 0;
+    int k, failed = 0;
+    for (k = 0; k < nparts; k++) {
+        part[k].level = lv;
+        part[k].refs = limit;
+        if (exact && (part[k].start = mem_alloc(level_cells(lv) * sizeof *part[k].start)) == NULL)
+            failed = 1;
+    }
+    if (!failed) par_run(exact ? part_place_refs : part_bound_refs, part, sizeof *part, nparts);
+    for (k = 0; k < nparts; k++) {
+        refs += part[k].refs;
+        if (part[k].log.failed) failed = 1;
+        part[k].log.failed = 0;
+        mem_free(part[k].start);
+        part[k].start = NULL;
+    }
+    return failed ? UINT64_MAX : refs;
+}
+
+/* The top level as chosen, where its references fit the budget; else the
+ * cheapest by the cost model of coarser ones (TARGET cells halving) that
+ * fits, down to a single cell, which always does. A level whose bounds'
+ * count is over the budget is counted as place_prim would, where that is
+ * at most GRID_PLACE_WORK times the budget. -1 when out of memory. */
+static int size_top(Grid *g, BuildPart *part, int nparts, double target)
+{
+    const double area = box_area(g->top.lo, g->top.hi);
+    const uint64_t budget = ref_budget(g);
+    GridLevel lv = g->top, best = g->top;
+    double best_cost;
+    uint64_t refs = level_refs(part, nparts, &g->top, 0, 0);
+    if (refs <= budget) return 0;
+    choose_resolution(&best, 1, 1);
+    best_cost = GRID_COST_STEP + g->nprim;
+    for (;;) {
+        if (refs / GRID_PLACE_WORK <= budget) refs = level_refs(part, nparts, &lv, 1, budget);
+        if (refs == UINT64_MAX) return -1;
+        if (refs <= budget && level_cost(&lv, area, (double)refs) < best_cost) {
+            best = lv;
+            best_cost = level_cost(&lv, area, (double)refs);
+        }
+        target *= 0.5;
+        if (target < 2) break;
+        choose_resolution(&lv, target, GRID_MAX_AXIS);
+        refs = level_refs(part, nparts, &lv, 0, 0);
+    }
+    g->top = best;
     return 0;
 }
 
@@ -743,8 +905,10 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
         g->surfaces = surface;
         if (!surface && g->nprim >= GRID_SORT_MIN && reorder_prims(g, part, nparts) != 0) goto done;
         dense = surface ? GRID_SURFACE_DENSE : GRID_VOLUME_DENSE;
-        choose_resolution(&g->top, target > GRID_MAX_CELLS ? GRID_MAX_CELLS : target, GRID_MAX_AXIS);
+        if (target > GRID_MAX_CELLS) target = GRID_MAX_CELLS;
+        choose_resolution(&g->top, target, GRID_MAX_AXIS);
         if (surface) thin_axes(g, &g->top);
+        if (size_top(g, part, nparts, target) != 0) goto done;
     }
     g->ncells = level_cells(&g->top);
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);

@@ -178,6 +178,56 @@ int grid_triangle_test(const Ray *r, const float *v, float *t);
 int grid_sphere_test(const Ray *r, Vec3 c, double radius, double tmin, double tmax, double *t);
 
 /* ------------------------------------------------------------------ */
+/* the build's tuning: the cost model and the reference budget         */
+
+/* The cost model that bounds the grid whatever the arrangement (SPEC §8).
+ * A ray that enters a box of surface area A meets a convex part of it of
+ * area a with probability a / A (the surface-area heuristic: MacDonald and
+ * Booth, "Heuristics for ray tracing using space subdivision", 1990), so a
+ * grid level over the box costs, in primitive tests per ray, the sum over
+ * its cells of a / A times one step plus the cell's references; those are
+ * counted by the primitives' bounds, never fewer than placement makes.
+ * A cell is refined into a sub-grid only where that costs less than
+ * testing its references (the termination rule of Wald and Havran, "On
+ * building fast kd-trees for ray tracing", 2006): coincident or mutually
+ * overlapping primitives, which no cut separates, stay together and are
+ * tested once per ray.
+ *
+ *   GRID_COST_STEP   a step of the walk, in primitive tests: a bit test
+ *                    and a compare of three wall distances against a
+ *                    triangle test's few dozen operations
+ *   GRID_COST_SUB    the classic rule overstates a sub-grid's cost (walks
+ *                    stop at their first hit, sheets skip cells) and, taken
+ *                    as it is, drops sub-grids that pay on dense meshes: a
+ *                    sub-grid is refused only where it costs more than this
+ *                    many times its cell's references, as coincident
+ *                    primitives' does (about the cells a ray crosses times
+ *                    the references)
+ *   GRID_REF_BUDGET, all levels together hold at most GRID_REF_BUDGET
+ *   GRID_REF_MIN     references per primitive plus GRID_REF_MIN, checked
+ *                    before anything is allocated, so the memory is linear
+ *                    in the primitives; small scenes of a few thousand
+ *                    primitives can hold a few tens per primitive, within
+ *                    GRID_REF_MIN
+ *   GRID_PLACE_WORK  a coarser top level whose bounds' count is over the
+ *                    budget is counted as placement would where the bounds
+ *                    hold at most this many times the budget (big
+ *                    triangles' bounds hold far more cells than they meet)
+ *
+ * The factor and the minimum were measured (bench/RESULTS.md). */
+#define GRID_COST_STEP   0.5
+#define GRID_COST_SUB    4.0
+#define GRID_REF_BUDGET  16
+#define GRID_REF_MIN     65536
+#define GRID_PLACE_WORK  16
+
+/* the most references grid G's levels may hold together */
+HOT uint64_t ref_budget(const Grid *g)
+{
+    return (uint64_t)GRID_REF_BUDGET * g->nprim + GRID_REF_MIN;
+}
+
+/* ------------------------------------------------------------------ */
 /* the build's parts (grid_build.c, grid_place.c, grid_order.c)        */
 
 /* What the count pass found for each cell it tried, a bit per cell, in
@@ -201,6 +251,8 @@ typedef struct BuildPart {
     uint32_t *start;        /* top level: this part's counts, then cursors */
     double    lo[3], hi[3]; /* bounds of its primitives */
     uint64_t  refs;         /* references it counted */
+    const GridLevel *level; /* size_top: the level its primitives are counted in */
+    uint64_t *sub_est;      /* sub-grids: per candidate, its references by bounds */
     BitLog    log;          /* the count's answers, for the scatter */
     uint64_t *key;          /* reorder: curve keys, then the sorted ones */
     double   *sph;          /* reorder: the spheres in the new order */
@@ -213,6 +265,12 @@ void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3]);
  * widened by MARGIN, overlaps; 0 if it misses the level's box */
 int box_cells(const GridLevel *lv, const double lo[3], const double hi[3], double margin,
               int c0[3], int c1[3]);
+
+/* grid_place.c: the references primitive P would make in LV, counted by
+ * its bounds (at least what place_prim makes), and those of the N
+ * primitives P */
+uint64_t bound_cells(const Grid *g, const GridLevel *lv, uint32_t p);
+uint64_t bound_refs(const Grid *g, const GridLevel *lv, const uint32_t *p, size_t n);
 
 /* grid_place.c: count (FILL 0) or scatter (FILL 1) primitive P into the
  * cells of LV it meets; the number of cells, 0 when LOG cannot grow

@@ -43,7 +43,23 @@ int box_cells(const GridLevel *lv, const double lo[3], const double hi[3], doubl
     return 1;
 }
 
+uint64_t bound_cells(const Grid *g, const GridLevel *lv, uint32_t p)
+{
+    double lo[3], hi[3];
+    int c0[3], c1[3];
+    prim_bounds(g, p, lo, hi);
+    if (!box_cells(lv, lo, hi, margin_of(g), c0, c1)) return 0;
+    return (uint64_t)(c1[0] - c0[0] + 1) * (uint64_t)(c1[1] - c0[1] + 1) *
+           (uint64_t)(c1[2] - c0[2] + 1);
+}
 
+uint64_t bound_refs(const Grid *g, const GridLevel *lv, const uint32_t *p, size_t n)
+{
+    uint64_t refs = 0;
+    size_t i;
+    for (i = 0; i < n; i++) refs += bound_cells(g, lv, p[i]);
+    return refs;
+}
 
 /* Which cells of its bounds a triangle meets: the axes that can part a
  * triangle from a box (Akenine-Moeller, "Fast 3D triangle-box overlap

@@ -325,6 +325,57 @@ check "rays= nesting cap: 16 * 20001 (s07)" \
 check "primitives= counts kept S and T (zero-area dropped)" \
     [ "$("$RT" -q --stats -o "$R" "$T/invalid/warn_zero_area.txt" 2>&1 | sed -n 's/.*primitives=\([0-9]*\).*/\1/p')" = 2 ]
 
+# --------------------------------------------- bounded grid (§8, issue 23)
+# Whatever the arrangement, the grid's references stay linear in the
+# primitives (coincident and overlapping primitives stay together in one
+# cell), no valid scene is refused for memory, and the bytes are brute
+# force's. The bounds asserted are SPEC's (about a hundred bytes per
+# primitive: at most 16 references each, plus 65536); coincident
+# spheres, which no cut separates, stay in one cell: refs= is N.
+R=$(fresh bounded)
+hdr() {
+    echo "G $1 $1 0 (10 10 10) (30 30 30)"
+    echo "C 0 ${2:-(0 0 10)} (0 0 -1) (0 1 0) -0.5 0.5 -0.5 0.5 1 0 1e9"
+    echo "M 0 (50 50 50) (200 180 160) (100 100 100) 20 (0 0 0) 1 (1 1 1)"
+    echo "L ${3:-(5 5 10)} (1000 1000 1000)"
+}
+{ hdr 16; awk 'BEGIN { for (i = 0; i < 300; i++) print "S (0 0 0) 1 0" }'; } >"$R/coinc_sph.txt"
+{ hdr 16; awk 'BEGIN { for (i = 0; i < 300; i++) print "T (-1 -1 0) (1 -1 0) (0 1 0) 0" }'; } >"$R/coinc_tri.txt"
+{ hdr 16; awk 'BEGIN { srand(1); for (i = 0; i < 1000; i++) {
+    printf "T"; for (v = 0; v < 3; v++) printf " (%.4f %.4f %.4f)", 10*rand()-5, 10*rand()-5, 10*rand()-5
+    print " 0" } }'; } >"$R/overlap_tri.txt"
+{ hdr 16 "(0 0 1e-299)" "(0 0 1e-299)"; echo "S (0 0 0) 1e-300 0"; } >"$R/tiny_sph.txt"
+sed 's/-0.5 0.5 -0.5 0.5 1 0 1e9/-5e-301 5e-301 -5e-301 5e-301 1e-300 0 1e9/' "$R/tiny_sph.txt" >"$R/tiny_sph_near.txt"
+{ hdr 8 "(0 0 1e7)" "(0 3e6 5e6)"; awk 'BEGIN { srand(2); for (i = 0; i < 2000; i++)
+    printf "S (%.1f %.1f %.1f) 1e6 0\n", 2000*rand()-1000, 2000*rand()-1000, 2000*rand()-1000 }'; } >"$R/big_sph.txt"
+# stat NAME FIELD: FIELD= of the scene line of --stats for scene NAME
+stat() { "$RT" -q --stats -o "$R" "$R/$1" 2>&1 | sed -n "s/^stats: .*: parse=.* $2=\([0-9]*\).*/\1/p"; }
+same_as_brute() {
+    D=$(fresh bounded-brute)
+    "$RT" -q -o "$R" "$R/$1.txt" && "$RT" -q --brute-force -o "$D" "$R/$1.txt" &&
+        cmp -s "$R/$1_0.ppm" "$D/$1_0.ppm"
+}
+check "300 coincident spheres: refs= 300, cells= at most 8" \
+    [ "$(stat coinc_sph.txt refs)" = 300 -a "$(stat coinc_sph.txt cells)" -le 8 ]
+check "300 coincident spheres: grid = brute force" same_as_brute coinc_sph
+# (a flat grid over the triangle's face still saves the rays that cross its
+# box beside the triangle some tests: they may be cut, within the budget)
+n=$(stat coinc_tri.txt refs)
+check "300 coincident triangles: refs= at most 16 N + 65536 ($n), cells= at most 2 N" \
+    [ "${n:-99999999}" -le 70336 -a "$(stat coinc_tri.txt cells)" -le 600 ]
+check "300 coincident triangles: grid = brute force" same_as_brute coinc_tri
+n=$(stat overlap_tri.txt refs)
+check "1000 overlapping triangles: refs= at most 16 N + 65536 ($n)" [ "${n:-99999999}" -le 81536 ]
+check "1000 overlapping triangles: grid = brute force" same_as_brute overlap_tri
+check "a sphere of radius 1e-300 renders: grid = brute force" same_as_brute tiny_sph
+check "a sphere of radius 1e-300 seen from 1e-299: grid = brute force" same_as_brute tiny_sph_near
+# the sphere fills the middle of that view: its centre pixel is not the corner's
+check "a sphere of radius 1e-300 seen from 1e-299: visible" sh -c \
+    "[ \"\$(od -An -tu1 -j\$((13 + 3 * (8 * 16 + 8))) -N3 '$R/tiny_sph_near_0.ppm')\" != \"\$(od -An -tu1 -j13 -N3 '$R/tiny_sph_near_0.ppm')\" ]"
+n=$(stat big_sph.txt refs)
+check "2000 spheres of radius 1e6 within 1e3: refs= at most 16 N + 65536 ($n)" [ "${n:-99999999}" -le 97536 ]
+check "2000 spheres of radius 1e6 within 1e3: grid = brute force" same_as_brute big_sph
+
 # ------------------------------------------------- faults and limits (§2, §4)
 # Whatever goes wrong: a clear message, exit 1, no partial or temporary file,
 # and the other scenes of the same call still rendered.
