@@ -211,15 +211,23 @@ static void *part_bounds(void *arg)
     return NULL;
 }
 
-/* counts into the part's own array; stops past UINT32_MAX references,
- * which fails the build */
+/* Counts into the part's own array. Stops, its refs set past LIMIT (its
+ * refs on entry), once it has counted more than LIMIT references or logged
+ * GRID_PLACE_WORK times as many cells: the level is then over the budget
+ * (build_top), and the log stays linear in it. */
 static void *part_count_top(void *arg)
 {
     BuildPart *pt = arg;
+    const uint64_t limit = pt->refs, work = GRID_PLACE_WORK * limit;
     uint32_t p;
     pt->refs = 0;
-    for (p = pt->p0; p < pt->p1 && pt->refs <= UINT32_MAX && !pt->log.failed; p++)
+    for (p = pt->p0; p < pt->p1 && !pt->log.failed; p++) {
+        if (pt->refs > limit || pt->log.n > work) {
+            pt->refs = limit + 1;
+            break;
+        }
         pt->refs += place_prim(pt->g, &pt->g->top, p, pt->start, NULL, 0, &pt->log);
+    }
     return NULL;
 }
 
@@ -270,32 +278,44 @@ static int cells_finite(const GridLevel *lv)
     return 1;
 }
 
-/* Sub_level's choice of LV's cells (its box set) for the N references P of
- * a top cell of TOP: GRID_LAMBDA_SUB cells per primitive, where the cost
- * model says that costs less than GRID_COST_SUB times N tests per ray.
- * Its references counted by bounds, or UINT64_MAX where it does not pay. */
-static uint64_t sub_choose(const Grid *g, GridLevel *lv, const GridLevel *top, const uint32_t *p,
-                           size_t n)
+/* 1 when sub-grid LV of a top cell of TOP holding N primitives, whose
+ * cells hold REFS references, pays: it costs less than GRID_COST_SUB
+ * times N tests per ray */
+static int sub_pays(const GridLevel *lv, const GridLevel *top, size_t n, double refs)
 {
-    uint64_t refs;
+    return GRID_COST_STEP + level_cost(lv, cell_area(top), refs) < GRID_COST_SUB * (double)n;
+}
+
+/* Sub_level's choice of LV's cells (its box set) for the N references P of
+ * a top cell of TOP, none wider than EXT on each axis: GRID_LAMBDA_SUB
+ * cells per primitive, where the cost model says that pays; 1, else 0.
+ * The references are first bounded by N times the cells a box EXT wide
+ * can span (its width in cells, plus one for the margin and one for
+ * rounding, each side), and counted by bounds only where that bound is
+ * too loose to tell: the cost grows with them. */
+static int sub_choose(const Grid *g, GridLevel *lv, const GridLevel *top, const uint32_t *p,
+                      size_t n, const double ext[3])
+{
+    double most = (double)n;
+    int k;
     choose_resolution(lv, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
-    if (!cells_finite(lv)) return UINT64_MAX;
-    refs = bound_refs(g, lv, p, n);
-    if (GRID_COST_STEP + level_cost(lv, cell_area(top), (double)refs) < GRID_COST_SUB * (double)n)
-        return refs;
-    return UINT64_MAX;
+    if (!cells_finite(lv)) return 0;
+    for (k = 0; k < 3; k++) {
+        const double span = floor(ext[k] * lv->inv_cell[k]) + 3;
+        most *= span < lv->n[k] ? span : lv->n[k];
+    }
+    return sub_pays(lv, top, n, most) || sub_pays(lv, top, n, (double)bound_refs(g, lv, p, n));
 }
 
 /* A dense top cell's sub-grid: the cell's box shrunk to its primitives,
  * with about GRID_LAMBDA_SUB cells per primitive where the cost model
- * wants it. Returns its references counted by bounds, or UINT64_MAX where
- * the cell is better left as it is. */
-static uint64_t sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *lv)
+ * wants it; 1, else 0 where the cell is better left as it is. */
+static int sub_level(const Grid *g, const GridLevel *top, size_t c, GridLevel *lv)
 {
     const uint32_t *p, *end;
     size_t n, rest = c;
     int idx[3], k;
-    double blo[3], bhi[3];
+    double blo[3], bhi[3], ext[3] = {0, 0, 0};
     top_refs(g, c, level_cells(top), &p, &end);
     n = (size_t)(end - p);
     idx[0] = (int)(rest % (size_t)top->n[0]);
@@ -307,6 +327,8 @@ static uint64_t sub_level(const Grid *g, const GridLevel *top, size_t c, GridLev
         double lo[3], hi[3];
         prim_bounds(g, *p, lo, hi);
         box_add(blo, bhi, lo, hi, margin_of(g));
+        for (k = 0; k < 3; k++)
+            if (hi[k] - lo[k] > ext[k]) ext[k] = hi[k] - lo[k];
     }
     for (k = 0; k < 3; k++) {
         double clo = top->lo[k] + idx[k] * top->cell[k];
@@ -314,9 +336,10 @@ static uint64_t sub_level(const Grid *g, const GridLevel *top, size_t c, GridLev
         lv->lo[k] = blo[k] > clo ? blo[k] : clo;
         lv->hi[k] = bhi[k] < chi ? bhi[k] : chi;
     }
-    return sub_choose(g, lv, top, p - n, n);
+    return sub_choose(g, lv, top, p - n, n, ext);
 }
 
+/* sub_est: 0 for a sub-grid the cost model wants, UINT64_MAX where not */
 static void *part_sub_levels(void *arg)
 {
     BuildPart *pt = arg;
@@ -324,22 +347,44 @@ static void *part_sub_levels(void *arg)
     size_t c;
     for (c = pt->c0; c < pt->c1; c++)
         if (g->cell_sub[c] >= 0)
-            pt->sub_est[g->cell_sub[c]] = sub_level(g, &g->top, c, &g->sub[g->cell_sub[c]]);
+            pt->sub_est[g->cell_sub[c]] = sub_level(g, &g->top, c, &g->sub[g->cell_sub[c]]) ? 0 : UINT64_MAX;
     return NULL;
 }
 
-
-static void *part_count_subs(void *arg)
+/* sub_est: each sub-grid's references counted by bounds */
+static void *part_sub_bounds(void *arg)
 {
     BuildPart *pt = arg;
     Grid *g = pt->g;
     size_t c, ntop = level_cells(&g->top);
-    pt->refs = 0;
-    for (c = pt->c0; c < pt->c1 && pt->refs <= UINT32_MAX && !pt->log.failed; c++) {
+    for (c = pt->c0; c < pt->c1; c++) {
         const uint32_t *p, *end;
         if (g->cell_sub[c] < 0) continue;
-        for (top_refs(g, c, ntop, &p, &end); p < end; p++)
+        top_refs(g, c, ntop, &p, &end);
+        pt->sub_est[g->cell_sub[c]] = bound_refs(g, &g->sub[g->cell_sub[c]], p, (size_t)(end - p));
+    }
+    return NULL;
+}
+
+/* As part_count_top: stops, its refs set past LIMIT, once over it or
+ * GRID_PLACE_WORK times as many cells logged. */
+static void *part_count_subs(void *arg)
+{
+    BuildPart *pt = arg;
+    Grid *g = pt->g;
+    const uint64_t limit = pt->refs, work = GRID_PLACE_WORK * limit;
+    size_t c, ntop = level_cells(&g->top);
+    pt->refs = 0;
+    for (c = pt->c0; c < pt->c1 && !pt->log.failed; c++) {
+        const uint32_t *p, *end;
+        if (g->cell_sub[c] < 0) continue;
+        for (top_refs(g, c, ntop, &p, &end); p < end; p++) {
+            if (pt->refs > limit || pt->log.n > work) {
+                pt->refs = limit + 1;
+                return NULL;
+            }
             pt->refs += place_prim(g, &g->sub[g->cell_sub[c]], *p, g->cell_start, NULL, 0, &pt->log);
+        }
     }
     return NULL;
 }
@@ -374,12 +419,10 @@ static void split_cells(const Grid *g, BuildPart *part, int n)
     }
 }
 
-/* The sub-grids that the cost model wants, in top-cell order while the
- * budget lasts, by their references counted by bounds EST (cell_sub
- * renumbered, the others -1). */
-static void keep_subgrids(Grid *g, const uint64_t *est)
+/* The sub-grids whose references EST (UINT64_MAX: not wanted) fit in what
+ * is LEFT, in top-cell order (cell_sub renumbered, the others -1). */
+static void keep_subgrids(Grid *g, const uint64_t *est, uint64_t left)
 {
-    uint64_t left = ref_budget(g) > g->nrefs ? ref_budget(g) - g->nrefs : 0;
     uint32_t kept = 0;
     size_t c;
     for (c = 0; c < g->ncells; c++) {
@@ -394,15 +437,62 @@ static void keep_subgrids(Grid *g, const uint64_t *est)
     g->nsub = kept;
 }
 
+/* Lay the sub-grids' cells out after the top level's, in top-cell order,
+ * and count their references into them: 0, with *TOTAL_CELLS and the
+ * references *REFS; 1 when these are more than LEFT (nothing is
+ * allocated for them); -1 when out of memory. */
+static int count_subs(Grid *g, BuildPart *part, int nparts, uint64_t left, size_t *total_cells,
+                      uint64_t *refs)
+{
+    const size_t ntop = g->ncells;
+    uint64_t logged = 0;
+    uint32_t *start;
+    size_t i;
+    int k;
+    *total_cells = ntop;
+    *refs = 0;
+    for (i = 0; i < g->nsub; i++) {
+        g->sub[i].cell0 = (uint32_t)*total_cells;
+        *total_cells += level_cells(&g->sub[i]);
+        if (*total_cells >= UINT32_MAX) return -1;
+    }
+    start = mem_realloc(g->cell_start, (*total_cells + 1) * sizeof *start);
+    if (start == NULL) return -1;
+    g->cell_start = start;
+    /* As for the top level: count each sub-grid's cells (after start[ntop],
+     * the top level's end, which the first sub-grid cell's count starts
+     * from) */
+    start[ntop] = (uint32_t)g->nrefs;
+    memset(start + ntop + 1, 0, (*total_cells - ntop) * sizeof *start);
+    for (k = 0; k < nparts; k++) part[k].refs = left;
+    par_run(part_count_subs, part, sizeof *part, nparts);
+    for (k = 0; k < nparts; k++) {
+        if (part[k].log.failed) return -1;
+        *refs += part[k].refs;
+        logged += part[k].log.n;
+    }
+    /* on the totals, as build_top */
+    if (*refs > left || logged > GRID_PLACE_WORK * left) {
+        for (k = 0; k < nparts; k++) part[k].log.n = 0;
+        start[ntop] = (uint32_t)g->nrefs;
+        return 1;
+    }
+    return 0;
+}
+
 /* Sub-grids in the top cells holding more than DENSE primitives where the
  * cost model wants them: their cells and references are appended to the
- * top level's arrays. */
+ * top level's arrays. All that it wants are kept where their references
+ * fit the budget; else those of them that fit, in top-cell order, by
+ * their references counted by bounds (keep_subgrids). */
 static int build_subgrids(Grid *g, BuildPart *part, int nparts, uint32_t dense)
 {
-    size_t ntop = g->ncells, c, i, total_cells = ntop;
-    uint64_t total_refs = g->nrefs, *est;
+    const uint64_t most = ref_budget(g) < UINT32_MAX ? ref_budget(g) : UINT32_MAX;
+    const uint64_t left = most > g->nrefs ? most - g->nrefs : 0;
+    size_t ntop = g->ncells, c, i, total_cells;
+    uint64_t total_refs, *est;
     uint32_t *start, *prims;
-    int k;
+    int k, rc;
     for (c = 0; c < ntop; c++) {
         g->cell_sub[c] = -1;
         if (g->cell_start[c + 1] - g->cell_start[c] > dense) g->cell_sub[c] = (int32_t)g->nsub++;
@@ -417,28 +507,20 @@ static int build_subgrids(Grid *g, BuildPart *part, int nparts, uint32_t dense)
     split_cells(g, part, nparts);
     for (k = 0; k < nparts; k++) part[k].sub_est = est;
     par_run(part_sub_levels, part, sizeof *part, nparts);
-    keep_subgrids(g, est);
+    keep_subgrids(g, est, UINT64_MAX - 1);
+    rc = g->nsub == 0 ? 0 : count_subs(g, part, nparts, left, &total_cells, &total_refs);
+    if (rc == 1) {
+        par_run(part_sub_bounds, part, sizeof *part, nparts);
+        keep_subgrids(g, est, left);
+        rc = g->nsub == 0 ? 0 : count_subs(g, part, nparts, left, &total_cells, &total_refs);
+        if (rc == 1) rc = -1;       /* cannot be: bounds count no fewer */
+    }
     mem_free(est);
-    if (g->nsub == 0) return 0;
-    /* the sub-grids' cells follow the top level's, in top-cell order */
-    for (i = 0; i < g->nsub; i++) {
-        g->sub[i].cell0 = (uint32_t)total_cells;
-        total_cells += level_cells(&g->sub[i]);
-        if (total_cells >= UINT32_MAX) return -1;
-    }
-    start = mem_realloc(g->cell_start, (total_cells + 1) * sizeof *start);
-    if (start == NULL) return -1;
-    g->cell_start = start;
-    /* As for the top level: count each sub-grid's cells (after start[ntop],
-     * the top level's end), turn the counts into ends, then scatter each
-     * top cell's list backwards so that each cell stays ascending. */
-    memset(start + ntop + 1, 0, (total_cells - ntop) * sizeof *start);
-    par_run(part_count_subs, part, sizeof *part, nparts);
-    for (k = 0; k < nparts; k++) {
-        if (part[k].log.failed) return -1;
-        total_refs += part[k].refs;
-    }
-    if (total_refs > UINT32_MAX) return -1;
+    if (rc != 0 || g->nsub == 0) return rc;
+    total_refs += g->nrefs;
+    /* turn the counts into ends, then scatter each top cell's list
+     * backwards so that each cell stays ascending */
+    start = g->cell_start;
     for (i = ntop + 1; i < total_cells; i++) start[i] += start[i - 1];
     start[total_cells] = start[total_cells - 1];
     prims = mem_realloc(g->cell_prims, (size_t)total_refs * sizeof *prims);
@@ -486,8 +568,10 @@ static uint64_t level_refs(BuildPart *part, int nparts, const GridLevel *lv, int
     for (k = 0; k < nparts; k++) {
         part[k].level = lv;
         part[k].refs = limit;
-        if (exact && (part[k].start = mem_alloc(level_cells(lv) * sizeof *part[k].start)) == NULL)
-            failed = 1;
+        if (!exact) continue;
+        part[k].start = mem_alloc(level_cells(lv) * sizeof *part[k].start);
+        if (part[k].start == NULL) failed = 1;
+        else memset(part[k].start, 0, level_cells(lv) * sizeof *part[k].start);
     }
     if (!failed) par_run(exact ? part_place_refs : part_bound_refs, part, sizeof *part, nparts);
     for (k = 0; k < nparts; k++) {
@@ -500,7 +584,7 @@ static uint64_t level_refs(BuildPart *part, int nparts, const GridLevel *lv, int
     return failed ? UINT64_MAX : refs;
 }
 
-/* The top level as chosen, where its references fit the budget; else the
+/* The top level of TARGET cells was over the budget (build_top): the
  * cheapest by the cost model of coarser ones (TARGET cells halving) that
  * fits, down to a single cell, which always does. A level whose bounds'
  * count is over the budget is counted as place_prim would, where that is
@@ -511,21 +595,18 @@ static int size_top(Grid *g, BuildPart *part, int nparts, double target)
     const uint64_t budget = ref_budget(g);
     GridLevel lv = g->top, best = g->top;
     double best_cost;
-    uint64_t refs = level_refs(part, nparts, &g->top, 0, 0);
-    if (refs <= budget) return 0;
     choose_resolution(&best, 1, 1);
     best_cost = GRID_COST_STEP + g->nprim;
-    for (;;) {
+    for (target *= 0.5; target >= 2; target *= 0.5) {
+        uint64_t refs;
+        choose_resolution(&lv, target, GRID_MAX_AXIS);
+        refs = level_refs(part, nparts, &lv, 0, 0);
         if (refs / GRID_PLACE_WORK <= budget) refs = level_refs(part, nparts, &lv, 1, budget);
         if (refs == UINT64_MAX) return -1;
         if (refs <= budget && level_cost(&lv, area, (double)refs) < best_cost) {
             best = lv;
             best_cost = level_cost(&lv, area, (double)refs);
         }
-        target *= 0.5;
-        if (target < 2) break;
-        choose_resolution(&lv, target, GRID_MAX_AXIS);
-        refs = level_refs(part, nparts, &lv, 0, 0);
     }
     g->top = best;
     return 0;
@@ -533,10 +614,13 @@ static int size_top(Grid *g, BuildPart *part, int nparts, double target)
 
 /* Count every primitive into the top level, part by part, then turn the
  * counts into each part's cursors: cell c holds part 0's primitives, then
- * part 1's, and so on, each part's ascending. */
+ * part 1's, and so on, each part's ascending. 1, nothing scattered, when
+ * the level is over the budget (the counting stops there); -1 when out of
+ * memory. */
 static int build_top(Grid *g, BuildPart *part, int nparts)
 {
-    uint64_t run = 0;
+    const uint64_t limit = ref_budget(g) < UINT32_MAX ? ref_budget(g) : UINT32_MAX;
+    uint64_t run = 0, logged = 0;
     size_t c;
     int k, rc = -1;
     part[0].start = g->cell_start;      /* part 0 counts into the grid's own */
@@ -546,12 +630,20 @@ static int build_top(Grid *g, BuildPart *part, int nparts)
         memset(part[k].start, 0, g->ncells * sizeof *part[k].start);
     }
     memset(g->cell_start, 0, (g->ncells + 1) * sizeof *g->cell_start);
+    for (k = 0; k < nparts; k++) part[k].refs = limit;
     par_run(part_count_top, part, sizeof *part, nparts);
     for (k = 0; k < nparts; k++) {
         if (part[k].log.failed) goto out;
         run += part[k].refs;
+        logged += part[k].log.n;
     }
-    if (run > UINT32_MAX) goto out;
+    /* on the totals, which a part's early stop only confirms: the same
+     * answer for any number of parts */
+    if (run > limit || logged > GRID_PLACE_WORK * limit) {
+        for (k = 0; k < nparts; k++) part[k].log.n = 0;
+        rc = 1;
+        goto out;
+    }
     g->nrefs = (size_t)run;
     run = 0;
     for (c = 0; c < g->ncells; c++) {
@@ -851,7 +943,8 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     BuildPart part[PAR_MAX];
     uint32_t s;
     uint32_t dense;
-    int k, nparts = 1, ok = 0, err = ENOMEM;
+    double target;
+    int k, nparts = 1, ok = 0, err = ENOMEM, rc;
     memset(g, 0, sizeof *g);
     memset(part, 0, sizeof part);
     g->sc = sc;
@@ -896,7 +989,7 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
     if (brute) return 0;
     {
         const int surface = looks_like_surfaces(g);
-        double big, target;
+        double big;
         if (surface < 0) goto done;
         big = pow(g->nprim, GRID_SURFACE_BIG_EXP);
         target = surface ? GRID_SURFACE_LAMBDA * pow(g->nprim, GRID_SURFACE_EXP)
@@ -908,13 +1001,19 @@ int grid_build(Grid *g, const Scene *sc, int brute, int threads)
         if (target > GRID_MAX_CELLS) target = GRID_MAX_CELLS;
         choose_resolution(&g->top, target, GRID_MAX_AXIS);
         if (surface) thin_axes(g, &g->top);
-        if (size_top(g, part, nparts, target) != 0) goto done;
     }
     g->ncells = level_cells(&g->top);
     g->cell_start = mem_alloc((g->ncells + 1) * sizeof *g->cell_start);
     g->cell_sub = mem_alloc(g->ncells * sizeof *g->cell_sub);
     if (g->cell_start == NULL || g->cell_sub == NULL) goto done;
-    ok = build_top(g, part, nparts) == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
+    rc = build_top(g, part, nparts);
+    if (rc == 1) {
+        /* over the budget: a coarser level, whose arrays fit in these */
+        if (size_top(g, part, nparts, target) != 0) goto done;
+        g->ncells = level_cells(&g->top);
+        rc = build_top(g, part, nparts);
+    }
+    ok = rc == 0 && build_subgrids(g, part, nparts, dense) == 0 &&
          build_occupied(g, nparts) == 0 && build_sheets(g, nparts) == 0 && build_layers(g) == 0;
 done:
     for (k = 0; k < PAR_MAX; k++) mem_free(part[k].log.w);

@@ -205,14 +205,18 @@ int grid_sphere_test(const Ray *r, Vec3 c, double radius, double tmin, double tm
  *                    the references)
  *   GRID_REF_BUDGET, all levels together hold at most GRID_REF_BUDGET
  *   GRID_REF_MIN     references per primitive plus GRID_REF_MIN, checked
- *                    before anything is allocated, so the memory is linear
- *                    in the primitives; small scenes of a few thousand
- *                    primitives can hold a few tens per primitive, within
- *                    GRID_REF_MIN
- *   GRID_PLACE_WORK  a coarser top level whose bounds' count is over the
- *                    budget is counted as placement would where the bounds
- *                    hold at most this many times the budget (big
- *                    triangles' bounds hold far more cells than they meet)
+ *                    on the counts before the references are allocated,
+ *                    so the memory is linear in the primitives; small
+ *                    scenes of a few thousand primitives can hold a few
+ *                    tens per primitive, within GRID_REF_MIN
+ *   GRID_PLACE_WORK  a level's count stops once it has tried this many
+ *                    times the budget's cells, the level then taken to be
+ *                    over it, so that the count's log stays linear too;
+ *                    and a coarser top level whose bounds' count is over
+ *                    the budget is counted as placement would only where
+ *                    its bounds hold at most this many times the budget
+ *                    (big triangles' bounds hold far more cells than they
+ *                    meet)
  *
  * The factor and the minimum were measured (bench/RESULTS.md). */
 #define GRID_COST_STEP   0.5
@@ -261,10 +265,23 @@ typedef struct BuildPart {
 /* grid_place.c: the bounds of primitive P */
 void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3]);
 
-/* grid_place.c: the cells [c0, c1] of level LV that the box [lo, hi],
- * widened by MARGIN, overlaps; 0 if it misses the level's box */
-int box_cells(const GridLevel *lv, const double lo[3], const double hi[3], double margin,
-              int c0[3], int c1[3]);
+/* the cells [c0, c1] of level LV that the box [lo, hi], widened by
+ * MARGIN, overlaps; 0 if it misses the level's box (inline: the build
+ * calls it for every primitive in every level, several times) */
+HOT int box_cells(const GridLevel *lv, const double lo[3], const double hi[3], double margin,
+                  int c0[3], int c1[3])
+{
+    int k;
+    for (k = 0; k < 3; k++) {
+        double a, b;
+        if (lo[k] - margin > lv->hi[k] || hi[k] + margin < lv->lo[k]) return 0;
+        a = (lo[k] - margin - lv->lo[k]) * lv->inv_cell[k];
+        b = (hi[k] + margin - lv->lo[k]) * lv->inv_cell[k];
+        c0[k] = a <= 0 ? 0 : a >= lv->n[k] ? lv->n[k] - 1 : (int)a;
+        c1[k] = b <= 0 ? 0 : b >= lv->n[k] ? lv->n[k] - 1 : (int)b;
+    }
+    return 1;
+}
 
 /* grid_place.c: the references primitive P would make in LV, counted by
  * its bounds (at least what place_prim makes), and those of the N

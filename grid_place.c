@@ -26,23 +26,6 @@ void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
     }
 }
 
-/* the cells [c0, c1] of level LV that the box [lo, hi], widened by the
- * margin, overlaps; 0 if it misses the level's box */
-int box_cells(const GridLevel *lv, const double lo[3], const double hi[3], double margin,
-                     int c0[3], int c1[3])
-{
-    int k;
-    for (k = 0; k < 3; k++) {
-        double a, b;
-        if (lo[k] - margin > lv->hi[k] || hi[k] + margin < lv->lo[k]) return 0;
-        a = (lo[k] - margin - lv->lo[k]) * lv->inv_cell[k];
-        b = (hi[k] + margin - lv->lo[k]) * lv->inv_cell[k];
-        c0[k] = a <= 0 ? 0 : a >= lv->n[k] ? lv->n[k] - 1 : (int)a;
-        c1[k] = b <= 0 ? 0 : b >= lv->n[k] ? lv->n[k] - 1 : (int)b;
-    }
-    return 1;
-}
-
 uint64_t bound_cells(const Grid *g, const GridLevel *lv, uint32_t p)
 {
     double lo[3], hi[3];

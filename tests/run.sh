@@ -375,6 +375,12 @@ check "a sphere of radius 1e-300 seen from 1e-299: visible" sh -c \
 n=$(stat big_sph.txt refs)
 check "2000 spheres of radius 1e6 within 1e3: refs= at most 16 N + 65536 ($n)" [ "${n:-99999999}" -le 97536 ]
 check "2000 spheres of radius 1e6 within 1e3: grid = brute force" same_as_brute big_sph
+# more primitives than one part of the build takes (16384): the budget's
+# answer is the parts' total, the same for any number of threads
+{ hdr 8; awk 'BEGIN { for (i = 0; i < 20000; i++) print "S (0 0 0) 1 0" }'; } >"$R/coinc_sph_20k.txt"
+check "20000 coincident spheres, -j1 and -j5: refs= 20000, cells= 1" \
+    [ "$("$RT" -q --stats -j1 -o "$R" "$R/coinc_sph_20k.txt" 2>&1 | sed -n 's/.* cells=\([0-9]*\) refs=\([0-9]*\) .*/\1 \2/p')" = "1 20000" -a \
+      "$("$RT" -q --stats -j5 -o "$R" "$R/coinc_sph_20k.txt" 2>&1 | sed -n 's/.* cells=\([0-9]*\) refs=\([0-9]*\) .*/\1 \2/p')" = "1 20000" ]
 
 # ------------------------------------------------- faults and limits (§2, §4)
 # Whatever goes wrong: a clear message, exit 1, no partial or temporary file,
