@@ -289,19 +289,20 @@ static int sub_pays(const GridLevel *lv, const GridLevel *top, size_t n, double 
 /* Sub_level's choice of LV's cells (its box set) for the N references P of
  * a top cell of TOP, none wider than EXT on each axis: GRID_LAMBDA_SUB
  * cells per primitive, where the cost model says that pays; 1, else 0.
- * The references are first bounded by N times the cells a box EXT wide
- * can span (its width in cells, plus one for the margin and one for
- * rounding, each side), and counted by bounds only where that bound is
- * too loose to tell: the cost grows with them. */
+ * The references are first bounded by N times the cells a box EXT wide,
+ * widened by the margin, can span (its width in cells plus two, and one
+ * more for rounding), and counted by bounds only where that bound is too
+ * loose to tell: the cost grows with them. */
 static int sub_choose(const Grid *g, GridLevel *lv, const GridLevel *top, const uint32_t *p,
                       size_t n, const double ext[3])
 {
+    const double m2 = 2 * margin_of(g);
     double most = (double)n;
     int k;
     choose_resolution(lv, GRID_LAMBDA_SUB * (double)n, GRID_SUB_MAX_AXIS);
     if (!cells_finite(lv)) return 0;
     for (k = 0; k < 3; k++) {
-        const double span = floor(ext[k] * lv->inv_cell[k]) + 3;
+        const double span = floor((ext[k] + m2) * lv->inv_cell[k]) + 3;
         most *= span < lv->n[k] ? span : lv->n[k];
     }
     return sub_pays(lv, top, n, most) || sub_pays(lv, top, n, (double)bound_refs(g, lv, p, n));
