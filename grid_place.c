@@ -26,24 +26,23 @@ void prim_bounds(const Grid *g, uint32_t p, double lo[3], double hi[3])
     }
 }
 
-/* the cells [c0, c1] of level LV that the box [lo, hi], widened by the
- * margin, overlaps; 0 if it misses the level's box */
-int box_cells(const GridLevel *lv, const double lo[3], const double hi[3], double margin,
-                     int c0[3], int c1[3])
+uint64_t bound_cells(const Grid *g, const GridLevel *lv, uint32_t p)
 {
-    int k;
-    for (k = 0; k < 3; k++) {
-        double a, b;
-        if (lo[k] - margin > lv->hi[k] || hi[k] + margin < lv->lo[k]) return 0;
-        a = (lo[k] - margin - lv->lo[k]) * lv->inv_cell[k];
-        b = (hi[k] + margin - lv->lo[k]) * lv->inv_cell[k];
-        c0[k] = a <= 0 ? 0 : a >= lv->n[k] ? lv->n[k] - 1 : (int)a;
-        c1[k] = b <= 0 ? 0 : b >= lv->n[k] ? lv->n[k] - 1 : (int)b;
-    }
-    return 1;
+    double lo[3], hi[3];
+    int c0[3], c1[3];
+    prim_bounds(g, p, lo, hi);
+    if (!box_cells(lv, lo, hi, margin_of(g), c0, c1)) return 0;
+    return (uint64_t)(c1[0] - c0[0] + 1) * (uint64_t)(c1[1] - c0[1] + 1) *
+           (uint64_t)(c1[2] - c0[2] + 1);
 }
 
-
+uint64_t bound_refs(const Grid *g, const GridLevel *lv, const uint32_t *p, size_t n)
+{
+    uint64_t refs = 0;
+    size_t i;
+    for (i = 0; i < n; i++) refs += bound_cells(g, lv, p[i]);
+    return refs;
+}
 
 /* Which cells of its bounds a triangle meets: the axes that can part a
  * triangle from a box (Akenine-Moeller, "Fast 3D triangle-box overlap
