@@ -3,7 +3,7 @@ CC      ?= cc
 CFLAGS  ?= -O2
 override CFLAGS += -std=c99 -pedantic -Wall -Wextra -ffp-contract=off
 LDLIBS   = -lm -lpthread
-GRIDOBJS = grid_build.o grid_place.o grid_order.o grid_walk.o grid_bundle.o
+GRIDOBJS = grid_build.o grid_skips.o grid_place.o grid_order.o grid_walk.o grid_bundle.o
 SCENE_OBJS = scene.o scene_lex.o scene_read.o
 OBJS     = raytracer.o $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
 LIBOBJS  = $(SCENE_OBJS) $(GRIDOBJS) trace.o ppm.o png.o mem.o par.o diag.o
@@ -21,6 +21,7 @@ scene_lex.o: scene_lex.c diag.h scene.h scene_impl.h
 scene_read.o: scene_read.c mem.h par.h scene.h scene_impl.h
 GRID_H = grid.h scene.h vec.h
 grid_build.o: grid_build.c grid_impl.h kernel.h $(GRID_H) mem.h par.h
+grid_skips.o: grid_skips.c grid_impl.h kernel.h $(GRID_H) mem.h par.h
 grid_place.o: grid_place.c grid_impl.h kernel.h $(GRID_H) mem.h
 grid_order.o: grid_order.c grid_impl.h kernel.h $(GRID_H) mem.h par.h
 grid_walk.o: grid_walk.c grid_walk.h grid_impl.h kernel.h $(GRID_H)

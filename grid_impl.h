@@ -300,4 +300,11 @@ uint64_t place_prim(const Grid *g, const GridLevel *lv, uint32_t p, uint32_t *st
 #define GRID_SORT_MIN  65536            /* primitives in a cloud so renumbered */
 int reorder_prims(Grid *g, BuildPart *part, int nparts);
 
+/* grid_skips.c: the occupied bits, the sheets and the layer boxes of a
+ * grid whose cells are filled, built on up to NPARTS threads; 0, or -1
+ * when out of memory */
+int build_occupied(Grid *g, int nparts);
+int build_sheets(Grid *g, int nparts);
+int build_layers(Grid *g);
+
 #endif
