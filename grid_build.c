@@ -251,15 +251,20 @@ static void top_refs(const Grid *g, size_t c, size_t ntop, const uint32_t **p, c
 }
 
 /* the surface area of the box [lo, hi], and of a cell of LV */
+/* the surface area of a box of sides X, Y, Z */
+static double surface_area(double x, double y, double z)
+{
+    return 2 * (x * y + y * z + z * x);
+}
+
 static double box_area(const double lo[3], const double hi[3])
 {
-    const double x = hi[0] - lo[0], y = hi[1] - lo[1], z = hi[2] - lo[2];
-    return 2 * (x * y + y * z + z * x);
+    return surface_area(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
 }
 
 static double cell_area(const GridLevel *lv)
 {
-    return 2 * (lv->cell[0] * lv->cell[1] + lv->cell[1] * lv->cell[2] + lv->cell[2] * lv->cell[0]);
+    return surface_area(lv->cell[0], lv->cell[1], lv->cell[2]);
 }
 
 /* the cost model's expected tests per ray that enters a box of area AREA,
